@@ -236,7 +236,7 @@ def _gauss(key):
 @njit
 def _cast_one(e, params, seeds, poses, box, limit, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
               points_out, map_out, map_constants, map_levels, want_points, want_map):  # fmt: skip
-    mount_z, max_range, min_range, noise_std, dropout = (lidar_scalars[0], lidar_scalars[1], lidar_scalars[2],
+    mount_z, _max_range, min_range, noise_std, dropout = (lidar_scalars[0], lidar_scalars[1], lidar_scalars[2],
                                                          lidar_scalars[3], lidar_scalars[4])  # fmt: skip
     columns = cos_az.shape[0]
     channels = tan_el.shape[0]
@@ -392,8 +392,12 @@ class Lidar:
         key = tuple(box)
         if key not in self._limits:
             with np.errstate(divide="ignore"):
-                tx = np.where(self._cos_az > 0, box[1] / self._cos_az, np.where(self._cos_az < 0, box[0] / self._cos_az, np.inf))
-                ty = np.where(self._sin_az > 0, box[3] / self._sin_az, np.where(self._sin_az < 0, box[2] / self._sin_az, np.inf))
+                tx = np.where(
+                    self._cos_az > 0, box[1] / self._cos_az, np.where(self._cos_az < 0, box[0] / self._cos_az, np.inf)
+                )
+                ty = np.where(
+                    self._sin_az > 0, box[3] / self._sin_az, np.where(self._sin_az < 0, box[2] / self._sin_az, np.inf)
+                )
             exit_t = np.minimum(tx, ty)
             self._limits[key] = np.minimum(exit_t[:, None], self.cfg.max_range * self._cos_el[None, :])
         return self._limits[key]
