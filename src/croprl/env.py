@@ -57,6 +57,7 @@ class EnvConfig:
     expose_points: bool | None = None  # put raw scans in extras each step (default: on in eval mode)
     seed: int = 0
     device: str = "cpu"
+    lidar_backend: str = "auto"  # "numba" (CPU kernel), "torch" (batched; the CUDA path), "auto": by device
 
     def __post_init__(self):
         if int(self.num_envs) != self.num_envs or self.num_envs < 1:
@@ -75,6 +76,8 @@ class EnvConfig:
             value = getattr(self, name)
             if value is not None and not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
                 raise ValueError(f"EnvConfig.{name} must be a finite number >= 0, got {value!r}")
+        if self.lidar_backend not in ("auto", "numba", "torch"):
+            raise ValueError(f"EnvConfig.lidar_backend must be auto, numba or torch, got {self.lidar_backend!r}")
         if self.fields is not None and len(self.fields) == 0:
             raise ValueError("EnvConfig.fields must hold at least one FieldConfig (or be None)")
         if self.start_lateral is None:
@@ -147,6 +150,8 @@ class CropRowEnv(VecEnv):
 
     def reset(self) -> TensorDict:
         """Reset every environment (a new field and start each)."""
+        # the last observation handed out views the history buffer: refill a fresh one, not that one
+        self.history = self.history.clone()
         self._reset(self._env_ids, new_field=True)
         return self._observations()
 
@@ -241,7 +246,8 @@ class CropRowEnv(VecEnv):
         keys = torch_combine(torch_combine(torch.full_like(ids, self._run_key), ids), self._scan_count[ids])
         self._scan_count[ids] += 1
         points, maps = self.lidar.update(self.params[ids], self.seeds[ids], self.pose[ids], keys,
-                                         row_map=self.world.row_map, points=want_points)  # fmt: skip
+                                         row_map=self.world.row_map, points=want_points,
+                                         backend=self.cfg.lidar_backend)  # fmt: skip
         frame = maps if self.cfg.observation == "row_map" else self._normalize_points(points)
         return frame, points
 

@@ -1,0 +1,145 @@
+"""`croprl bench`: environment steps per second, peak memory, and Embree's scan rate in the same run.
+
+The env step is everything training pays for: LiDAR + row map + dynamics + reward + resets, on fields
+mixing straight rows and f = 2.6 rad/m, training-style starts, in the `default` world. The actions come
+from a noisy row-following controller reading the true pose (a stand-in for a policy in training:
+most episodes run on, some end in collisions and resets).
+
+The peer is Intel Embree (embreex, 2 threads) casting the same 7200 rays per scan, from the same poses,
+against the same fields tiled into one scene: each environment's stalks (32-sided prisms with caps),
+leaves and ground inside the region its row map can see (the same exact culling croprl's step uses,
+see `croprl.lidar`), so both produce what the row map needs. ratio = env steps/s at 1024 / Embree scans/s.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import resource
+import sys
+import time
+
+import numpy as np
+import torch
+
+from croprl import field as F
+from croprl.env import CropRowEnv
+from croprl.lidar import cull_box, sensor_poses
+
+BENCH_FIELDS = (F.FieldConfig(amplitude=0.0), F.FieldConfig(frequency=2.6, amplitude=0.20))
+
+
+def row_following_actions(env: CropRowEnv, generator: torch.Generator, noise: float = 0.3) -> torch.Tensor:
+    """A proportional controller on the true lateral offset and heading error, plus Gaussian noise."""
+    state = env.get_observations()["privileged"]
+    lateral, heading = state[:, 0], state[:, 1]
+    action = -2.0 * lateral - 1.5 * heading + noise * torch.randn(env.num_envs, generator=generator)
+    return action.clamp(-1, 1)[:, None]
+
+
+def peak_rss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def time_env(num_envs: int, steps: int, seed: int = 0):
+    env = CropRowEnv(num_envs=num_envs, fields=BENCH_FIELDS, seed=seed)
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(3):  # warm-up (compiled kernels are cached on disk)
+        env.step(row_following_actions(env, g))
+    resets = 0
+    start = time.perf_counter()
+    for _ in range(steps):
+        _, _, dones, _ = env.step(row_following_actions(env, g))
+        resets += int(dones.sum())
+    elapsed = time.perf_counter() - start
+    return num_envs * steps / elapsed, resets / (num_envs * steps), env
+
+
+def embree_scan_rate(env: CropRowEnv, sides: int = 32, tile: float = 50.0) -> dict:
+    """Scans/s of Embree on the env's fields and current poses (culled to the row-map region)."""
+    from croprl.embree_reference import (
+        EmbreeScene,
+        ground_triangles,
+        leaf_triangles,
+        scan_directions,
+        stalk_triangles,
+    )
+
+    cfg = env.lidar.cfg
+    box = cull_box(cfg, env.world.row_map)
+    sensors = sensor_poses(env.pose, cfg).numpy()
+    extent = F.max_plant_extent(list(env._fields))
+    parts, origins, directions = [], [], []
+    half = math.hypot(max(abs(box[0]), abs(box[1])), max(abs(box[2]), abs(box[3]))) + extent
+    for e in range(env.num_envs):
+        sx, sy, yaw = sensors[e]
+        geometry = F.plants_in_box(env.params[e : e + 1], env.seeds[e : e + 1], sx - half, sx + half)
+        offset = np.array([-sx, -sy + e * tile])
+        near = (geometry["x"] - sx).abs().le(half) & (geometry["y"] - sy).abs().le(half)
+        parts.append(stalk_triangles(geometry["x"][near].numpy() + offset[0], geometry["y"][near].numpy() + offset[1],
+                                     geometry["radius"][near].numpy(), geometry["height"][near].numpy(), sides))  # fmt: skip
+        corners = geometry["leaf_corners"].numpy()
+        if len(corners):
+            corners = corners + np.array([offset[0], offset[1], 0.0])
+            keep = np.abs(corners[:, :, :2].mean(axis=1) - [0.0, e * tile]).max(axis=1) <= half
+            parts.append(leaf_triangles(corners[keep]))
+        parts.append(ground_triangles(-tile / 2, tile / 2, e * tile - tile / 2, e * tile + tile / 2))
+        d = scan_directions(cfg, float(yaw))
+        directions.append(d)
+        origins.append(np.tile([0.0, e * tile, cfg.mount_height], (len(d), 1)))
+    build = time.perf_counter()
+    scene = EmbreeScene(np.concatenate(parts))
+    origins, directions = np.concatenate(origins), np.concatenate(directions)
+    scene.ranges(origins[:72000], directions[:72000])  # warm-up
+    build = time.perf_counter() - build
+    start = time.perf_counter()
+    scene.ranges(origins, directions, threads=2)
+    elapsed = time.perf_counter() - start
+    return {"scans_per_s": env.num_envs / elapsed, "triangles": scene.num_triangles, "build_s": build}
+
+
+def full_scan_rate(num_envs: int = 64) -> float:
+    """croprl's full 100 m scans (every point, as the no-downsampling setting and `croprl scan` use)."""
+    env = CropRowEnv(num_envs=num_envs, fields=BENCH_FIELDS)
+    keys = torch.arange(num_envs)
+    env.lidar.update(env.params[:2], env.seeds[:2], env.pose[:2], keys[:2], points=True)
+    start = time.perf_counter()
+    env.lidar.update(env.params, env.seeds, env.pose, keys, points=True)
+    return num_envs / (time.perf_counter() - start)
+
+
+def run(sizes=(256, 1024, 4096), as_json: bool = False, steps: int | None = None, peer_envs: int = 1024) -> dict:
+    torch.set_num_threads(2)
+    out = print if not as_json else (lambda *a, **k: print(*a, file=sys.stderr, **k))
+    out(f"croprl bench: default world, fields straight + f=2.6 rad/m, {os.cpu_count()} CPUs, torch threads 2")
+    result = {"env_steps_per_s": {}, "reset_fraction": {}, "peak_rss_mb": {}}
+    env_peer = None
+    for n in sizes:
+        n_steps = steps or max(10, 30_000 // n)
+        rate, reset_fraction, env = time_env(n, n_steps)
+        result["env_steps_per_s"][str(n)] = round(rate, 1)
+        result["reset_fraction"][str(n)] = round(reset_fraction, 4)
+        result["peak_rss_mb"][str(n)] = round(peak_rss_mb(), 1)
+        out(f"  {n:5d} envs: {rate:9.0f} env steps/s  ({n_steps} steps, {100 * reset_fraction:.2f} % of steps reset, "
+            f"peak RSS {peak_rss_mb():.0f} MB)")  # fmt: skip
+        if n == peer_envs:
+            env_peer = env
+        else:
+            del env
+    if env_peer is None:
+        _, _, env_peer = time_env(peer_envs, 3)
+    embree = embree_scan_rate(env_peer)
+    result["embree_scans_per_s"] = round(embree["scans_per_s"], 1)
+    result["embree_triangles"] = embree["triangles"]
+    result["ratio"] = round(result["env_steps_per_s"].get(str(peer_envs), float("nan")) / embree["scans_per_s"], 2)
+    result["full_scans_per_s_64"] = round(full_scan_rate(), 1)
+    result["peak_memory_mb"] = round(peak_rss_mb(), 1)
+    out(f"  Embree (2 threads, {embree['triangles'] / 1e6:.1f} M triangles, {peer_envs} scans): "
+        f"{embree['scans_per_s']:.0f} scans/s")  # fmt: skip
+    out(f"  ratio env steps/s at {peer_envs} / Embree scans/s: {result['ratio']:.2f}  (target >= 15 at 1024)")
+    out(f"  full 100 m scans (all points, 64 envs): {result['full_scans_per_s_64']:.0f} scans/s")
+    out(f"  peak memory (RSS): {result['peak_memory_mb']:.0f} MB")
+    if as_json:
+        print(json.dumps(result))
+    return result

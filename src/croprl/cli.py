@@ -1,0 +1,95 @@
+"""The `croprl` command line: `scan`, `bench`, `train`."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+
+def _scan(args) -> int:
+    import numpy as np
+
+    from croprl.scan_tool import draw_scan, take_scan
+
+    scan = take_scan(
+        world_name=args.world,
+        noise_free=args.noise_free,
+        x=args.x,
+        y=args.y,
+        yaw=args.yaw,
+        seed=args.seed,
+        amplitude=args.amplitude,
+        frequency=args.frequency,
+        row_spacing=args.row_spacing,
+        plant_spacing=args.plant_spacing,
+    )
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    np.savez_compressed(out, **scan)
+    hits = int(np.isfinite(scan["points"][:, 0]).sum())
+    print(f"wrote {out}: {hits} of {len(scan['points'])} rays hit, {len(scan['plants'])} plants and "
+          f"{len(scan['leaves'])} leaves in range, row map occupancy {scan['row_map'].mean():.3f}")  # fmt: skip
+    if args.png:
+        png = out.with_suffix(".png") if args.png == "auto" else Path(args.png)
+        draw_scan(scan, png)
+        print(f"wrote {png}")
+    return 0
+
+
+def _bench(args) -> int:
+    from croprl.bench import run
+
+    sizes = tuple(int(s) for s in args.envs.split(","))
+    run(sizes=sizes, as_json=args.json, steps=args.steps)
+    return 0
+
+
+def _train(args) -> int:
+    print("croprl train: not yet. PPO training (issue #3) is the next piece of work; the simulator it will")
+    print("train in is ready: try `croprl scan --png auto` to see what the robot sees, `croprl bench` for speed.")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="croprl", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    scan = sub.add_parser("scan", help="one LiDAR scan from a pose, saved as .npz (and .png)")
+    scan.add_argument("--world", choices=("default", "clean"), default="default")
+    scan.add_argument("--amplitude", type=float, default=0.20, help="m, A of c(x) = A sin(f x)")
+    scan.add_argument("--frequency", type=float, default=1.8, help="rad/m, f of c(x)")
+    scan.add_argument("--row-spacing", type=float, default=0.70, help="m")
+    scan.add_argument("--plant-spacing", type=float, default=0.25, help="m")
+    scan.add_argument("--seed", type=int, default=0, help="field seed (also seeds the sensor noise)")
+    scan.add_argument("--x", type=float, default=0.0, help="m, robot x in the world frame")
+    scan.add_argument("--y", type=float, default=0.0, help="m, robot y in the world frame")
+    scan.add_argument("--yaw", type=float, default=0.0, help="rad, robot heading in the world frame")
+    scan.add_argument("--noise-free", action="store_true", help="no range noise or dropout (leaves stay)")
+    scan.add_argument("--out", default="scan.npz", help="output .npz path")
+    scan.add_argument("--png", nargs="?", const="auto", default=None,
+                      help="also draw the scan and its row map (default path: OUT with .png)")  # fmt: skip
+    scan.set_defaults(run=_scan)
+
+    bench = sub.add_parser("bench", help="env steps/s and Embree's scan rate, in one run")
+    bench.add_argument("--json", action="store_true", help="print the results as one JSON object on the last line")
+    bench.add_argument("--envs", default="256,1024,4096", help="comma-separated environment counts")
+    bench.add_argument("--steps", type=int, default=None, help="timed steps per size (default: about 30k env steps)")
+    bench.set_defaults(run=_bench)
+
+    train = sub.add_parser("train", help="train a policy (not yet)")
+    train.set_defaults(run=_train)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.run(args)
+    except ValueError as error:
+        print(f"croprl {args.command}: error: {error}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

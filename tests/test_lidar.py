@@ -1,0 +1,182 @@
+"""The VLP-16 caster: agreement with Embree, backend parity, exact culling, sensor model."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from croprl import field as F
+from croprl.lidar import NOISE_CLIP, Lidar, LidarConfig, cull_box
+from croprl.rowmap import RowMapConfig, row_map
+
+
+def make_fields(cfg: F.FieldConfig, n: int, seed: int = 0):
+    g = torch.Generator().manual_seed(seed)
+    ids = torch.arange(n)
+    return F.sample_params([cfg], ids, g), F.sample_seeds([cfg], ids, g)
+
+
+def corridor_poses(n: int, amplitude: float, frequency: float, seed: int = 0, yaw_spread: float = 0.3):
+    g = torch.Generator().manual_seed(seed)
+    x = 2.0 + 60.0 * torch.rand(n, generator=g, dtype=torch.float64)
+    y = amplitude * torch.sin(frequency * x) + 0.1 * (2 * torch.rand(n, generator=g, dtype=torch.float64) - 1)
+    yaw = yaw_spread * (2 * torch.rand(n, generator=g, dtype=torch.float64) - 1)
+    return torch.stack((x, y, yaw), 1)
+
+
+NOISE_FREE = dict(range_noise_std=0.0, dropout_prob=0.0)
+
+
+@pytest.mark.parametrize(
+    "field_cfg",
+    [
+        F.FieldConfig(amplitude=0.0),
+        F.FieldConfig(frequency=2.6, gap_prob=0.1),
+        F.FieldConfig(height_min=0.3, height_max=0.6, row_spacing=0.76),  # short plants: the caps are hit
+    ],
+    ids=["straight", "curved-gaps", "short-stalks"],
+)
+def test_analytic_cast_agrees_with_embree(field_cfg):
+    """At least 99.9 % of the rays that hit in either caster agree within 1 mm, against Embree on
+    the same field built as 128-sided prisms with caps, leaf quads and a ground plane."""
+    pytest.importorskip("embreex")
+    from croprl.embree_reference import EmbreeScene, field_triangles, scan_directions
+
+    cfg = LidarConfig(max_range=30.0, rings=tuple(range(16)), **NOISE_FREE)
+    lidar = Lidar(cfg)
+    params, seeds = make_fields(field_cfg, 1, seed=3)
+    hits = agree = 0
+    for pose in corridor_poses(3, field_cfg.amplitude, field_cfg.frequency, seed=1):
+        points, _ = lidar.update(params, seeds, pose[None], torch.zeros(1, dtype=torch.int64))
+        ours = np.linalg.norm(points[0].numpy().astype(np.float64), axis=1)
+        x, y, yaw = pose.tolist()
+        scene = EmbreeScene(field_triangles(params, seeds, x - 31, x + 31, sides=128, origin=(x, y)))
+        directions = scan_directions(cfg, yaw)
+        origins = np.tile([0.0, 0.0, cfg.mount_height], (len(directions), 1))
+        theirs = scene.ranges(origins, directions)
+        theirs[theirs > cfg.max_range] = np.nan
+        either = np.isfinite(ours) | np.isfinite(theirs)
+        close = np.isfinite(ours) & np.isfinite(theirs) & (np.abs(ours - theirs) < 1e-3)
+        hits += either.sum()
+        agree += close.sum()
+    assert hits > 40000
+    assert agree / hits >= 0.999, f"only {agree / hits:.5f} of {hits} rays agree within 1 mm"
+
+
+def test_caps_are_hit_from_above():
+    """A sensor above short stalks sees their tops: some returns lie on a cap plane."""
+    cfg = LidarConfig(rings=tuple(range(16)), **NOISE_FREE)
+    params, seeds = make_fields(F.FieldConfig(amplitude=0.0, height_min=0.3, height_max=0.3, leaves_per_plant=0), 1)
+    points, _ = Lidar(cfg).update(params, seeds, torch.tensor([[10.0, 0.0, 0.0]]), torch.zeros(1, dtype=torch.long))
+    z = points[0, :, 2].numpy()
+    on_cap = np.isclose(z, 0.3 - cfg.mount_height, atol=1e-5)
+    assert on_cap.sum() > 10
+
+
+@pytest.mark.parametrize("world_noise", [True, False])
+def test_numba_and_torch_backends_are_identical(world_noise):
+    """The CPU kernel and the batched PyTorch path (the CUDA path) give the same points and maps."""
+    cfg = LidarConfig() if world_noise else LidarConfig(**NOISE_FREE)
+    lidar = Lidar(cfg)
+    params, seeds = make_fields(F.FieldConfig(), 6)
+    poses = corridor_poses(6, 0.2, 1.8)
+    keys = torch.arange(6) * 11 + 3
+    p_numba, m_numba = lidar.update(params, seeds, poses, keys, row_map=RowMapConfig(), backend="numba")
+    p_torch, m_torch = lidar.update(params, seeds, poses, keys, row_map=RowMapConfig(), backend="torch")
+    assert torch.equal(torch.isnan(p_numba), torch.isnan(p_torch))
+    finite = ~torch.isnan(p_numba)
+    assert torch.allclose(p_numba[finite], p_torch[finite], atol=1e-6, rtol=0)
+    assert torch.equal(m_numba, m_torch)
+
+
+@pytest.mark.parametrize("roi", [RowMapConfig(), RowMapConfig(x_min=-1.5)], ids=["ahead", "centred"])
+def test_culled_cast_gives_the_full_casts_row_map(roi):
+    """Casting only the geometry that can reach the row map's region (with noise and dropout on)
+    gives exactly the row map of the full 100 m cast, over straight and curved fields."""
+    lidar = Lidar(LidarConfig())
+    for field_cfg in (F.FieldConfig(amplitude=0.0), F.FieldConfig(frequency=2.6)):
+        params, seeds = make_fields(field_cfg, 12, seed=5)
+        poses = corridor_poses(12, field_cfg.amplitude, field_cfg.frequency, yaw_spread=0.6)
+        keys = torch.arange(12) + 100
+        full_points, full_maps = lidar.update(params, seeds, poses, keys, row_map=roi, points=True)
+        _, culled_maps = lidar.update(params, seeds, poses, keys, row_map=roi, points=False)
+        assert torch.equal(full_maps, culled_maps)
+        assert torch.equal(row_map(full_points, roi), full_maps)
+        assert full_maps.sum() > 0
+
+
+def test_cull_box_holds_the_region_and_the_sensor():
+    box = cull_box(LidarConfig(), RowMapConfig())
+    margin = NOISE_CLIP * 0.01
+    assert box[0] <= -margin and box[1] >= 3.0 + margin and box[2] <= -1.5 - margin and box[3] >= 1.5 + margin
+
+
+def test_rings_and_point_order():
+    """Point m * 4 + c is column m, c-th middle ring; each point's elevation is its ring's."""
+    cfg = LidarConfig(**NOISE_FREE)
+    lidar = Lidar(cfg)
+    assert lidar.ring.tolist()[:8] == [6, 7, 8, 9, 6, 7, 8, 9]
+    params, seeds = make_fields(F.FieldConfig(), 1)
+    points, _ = lidar.update(params, seeds, corridor_poses(1, 0.2, 1.8), torch.zeros(1, dtype=torch.long))
+    p = points[0].double()
+    assert points.shape == (1, 7200, 3)
+    hit = ~torch.isnan(p[:, 0])
+    elevation = torch.rad2deg(torch.atan2(p[:, 2], p[:, :2].norm(dim=1)))
+    expected = torch.tensor(cfg.elevations_deg, dtype=torch.float64)[lidar.ring]
+    assert torch.allclose(elevation[hit], expected[hit], atol=1e-3)
+    azimuth = torch.atan2(p[:, 1], p[:, 0]) % (2 * math.pi)
+    column = torch.arange(7200) // 4
+    assert torch.allclose(azimuth[hit], (column * 2 * math.pi / 1800).double()[hit], atol=1e-5)
+
+
+def test_noise_dropout_and_minimum_range():
+    """Range noise is zero-mean with the configured sigma and bounded; dropout loses about the
+    configured fraction; returns nearer than min_range are dropped."""
+    params, seeds = make_fields(F.FieldConfig(), 8)
+    poses = corridor_poses(8, 0.2, 1.8)
+    keys = torch.arange(8)
+    clean, _ = Lidar(LidarConfig(**NOISE_FREE)).update(params, seeds, poses, keys)
+    noisy, _ = Lidar(LidarConfig(range_noise_std=0.01, dropout_prob=0.05)).update(params, seeds, poses, keys)
+    both = ~torch.isnan(clean[..., 0]) & ~torch.isnan(noisy[..., 0])
+    dr = noisy[both].double().norm(dim=1) - clean[both].double().norm(dim=1)
+    assert abs(dr.mean().item()) < 5e-4
+    assert 0.009 < dr.std().item() < 0.011
+    assert dr.abs().max().item() <= NOISE_CLIP * 0.01 + 1e-5
+    lost = (~torch.isnan(clean[..., 0]) & torch.isnan(noisy[..., 0])).sum() / (~torch.isnan(clean[..., 0])).sum()
+    assert 0.04 < lost.item() < 0.06
+    near, _ = Lidar(LidarConfig(min_range=0.9, **NOISE_FREE)).update(params, seeds, poses, keys)
+    r_clean = clean.double().norm(dim=2)
+    r_near = near.double().norm(dim=2)
+    assert torch.isnan(r_near[r_clean < 0.9]).all()
+    assert torch.equal(r_near[r_clean >= 0.9], r_clean[r_clean >= 0.9])
+
+
+def test_same_noise_key_same_scan():
+    params, seeds = make_fields(F.FieldConfig(), 2)
+    poses = corridor_poses(2, 0.2, 1.8)
+    lidar = Lidar()
+    a, _ = lidar.update(params, seeds, poses, torch.tensor([7, 8]))
+    b, _ = lidar.update(params, seeds, poses, torch.tensor([7, 8]))
+    c, _ = lidar.update(params, seeds, poses, torch.tensor([9, 8]))
+    assert torch.equal(a.nan_to_num(), b.nan_to_num())
+    assert not torch.equal(a[0].nan_to_num(), c[0].nan_to_num())
+    assert torch.equal(a[1].nan_to_num(), c[1].nan_to_num())
+
+
+@pytest.mark.parametrize(
+    "kwargs, name",
+    [
+        (dict(columns=0), "columns"),
+        (dict(rings=(6, 16)), "rings"),
+        (dict(rings=(7, 6)), "rings"),
+        (dict(max_range=0.0), "max_range"),
+        (dict(min_range=-1.0), "min_range"),
+        (dict(range_noise_std=-0.1), "range_noise_std"),
+        (dict(dropout_prob=1.5), "dropout_prob"),
+        (dict(mount_height=0.0), "mount_height"),
+    ],
+)
+def test_invalid_lidar_config_names_the_field(kwargs, name):
+    with pytest.raises(ValueError, match=name):
+        LidarConfig(**kwargs)
