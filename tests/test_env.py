@@ -131,7 +131,7 @@ def test_returned_observations_are_not_modified_later():
 def test_reward_is_progress_times_smoothness():
     """R = 5 * dx * clip(1 - (omega_k - omega_(k-1))^2 / 0.5, 0, 1): zero action pays 5 * progress along x;
     a changed command pays less by the smoothness factor; a big change pays nothing."""
-    env = make_env(4)
+    env = make_env(4, start_lateral=0.0, start_heading_deg=0.0)  # centred starts: the turns below stay clear
 
     def step(action: float, factor: float):
         x_before = env.pose[:, 0].clone()
@@ -215,7 +215,7 @@ def test_starts_never_touch_a_stalk():
     # and the check itself is not vacuous: a robot put onto a stalk is touching
     rows, index = torch.zeros(16, 1, dtype=torch.int64), torch.full((16, 1, 1), 40)
     plant = F.torch_plants(env.params, env.seeds, rows, index)
-    env.pose[:, 0], env.pose[:, 1] = plant["x"][:, 0, 0], plant["y"][:, 0, 0]
+    env.pose = torch.stack((plant["x"][:, 0, 0], plant["y"][:, 0, 0], torch.zeros(16, dtype=torch.float64)), dim=1)
     assert touching(env._env_ids).all()
 
 

@@ -76,8 +76,10 @@ def test_caps_are_hit_from_above():
 
 @pytest.mark.parametrize("world_noise", [True, False])
 def test_numba_and_torch_backends_are_identical(world_noise):
-    """The CPU kernel and the batched PyTorch path (the CUDA path) give the same points and maps."""
-    cfg = LidarConfig() if world_noise else LidarConfig(**NOISE_FREE)
+    """The CPU kernel and the batched PyTorch path (the CUDA path) give the same points and maps.
+
+    A 10 m range keeps the dense PyTorch full scan cheap on a CPU."""
+    cfg = LidarConfig(max_range=10.0) if world_noise else LidarConfig(max_range=10.0, **NOISE_FREE)
     lidar = Lidar(cfg)
     params, seeds = make_fields(F.FieldConfig(), 6)
     poses = corridor_poses(6, 0.2, 1.8)
@@ -88,6 +90,8 @@ def test_numba_and_torch_backends_are_identical(world_noise):
     finite = ~torch.isnan(p_numba)
     assert torch.allclose(p_numba[finite], p_torch[finite], atol=1e-6, rtol=0)
     assert torch.equal(m_numba, m_torch)
+    _, m_culled = lidar.update(params, seeds, poses, keys, row_map=RowMapConfig(), points=False, backend="torch")
+    assert torch.equal(m_numba, m_culled)
 
 
 @pytest.mark.parametrize("roi", [RowMapConfig(), RowMapConfig(x_min=-1.5)], ids=["ahead", "centred"])

@@ -13,6 +13,7 @@ import torch
 
 from croprl import robot as R
 
+DEFAULT = R.RobotConfig()
 CLEAN = R.RobotConfig(lag=0.0, yaw_gain=1.0, slip=0.0)
 
 
@@ -115,7 +116,7 @@ def stalks(*xyr, present=None) -> dict:
     return {"x": t[..., 0], "y": t[..., 1], "radius": t[..., 2], "present": mask}
 
 
-def hits(pose, plants, cfg=R.RobotConfig()) -> bool:
+def hits(pose, plants, cfg=DEFAULT) -> bool:
     return bool(R.footprint_hits_stalks(torch.tensor([pose], dtype=torch.float64), plants, cfg)[0])
 
 
@@ -139,7 +140,7 @@ def test_exact_touching_counts_as_collision():
 
 def test_corner_of_a_rotated_footprint():
     """yaw = 30 deg at (5, -0.2): a stalk diagonally off the rotated corner collides when it reaches the
-    corner and not when 1 mm short; a stalk touching the unrotated footprint's corner is missed."""
+    corner and not when 1 mm clear of it; a stalk touching the unrotated footprint's corner is missed."""
     yaw = math.radians(30)
     pose = (5.0, -0.2, yaw)
     c, s = math.cos(yaw), math.sin(yaw)
@@ -182,7 +183,7 @@ def leaf(x0, y0, x1, y1, base=0.25, droop=0.05) -> dict:
     return d
 
 
-def leaf_hits(pose, leaves, cfg=R.RobotConfig()) -> bool:
+def leaf_hits(pose, leaves, cfg=DEFAULT) -> bool:
     return bool(R.footprint_hits_leaves(torch.tensor([pose], dtype=torch.float64), leaves, cfg)[0])
 
 

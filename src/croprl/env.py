@@ -139,15 +139,21 @@ class CropRowEnv(VecEnv):
         self.history = torch.zeros(n, cfg.history, *self._frame_shape, dtype=torch.float32, device=dev)
         self.last_points: torch.Tensor | None = None
         self.extras: dict = {}
-        self._reset(self._env_ids, new_field=True)
+        with torch.inference_mode():
+            self._reset(self._env_ids, new_field=True)
 
     # ------------------------------------------------------------------------------------------
     # VecEnv
     # ------------------------------------------------------------------------------------------
 
+    # The env's state is updated in place under inference mode, whoever calls: rsl-rl steps it inside
+    # torch.inference_mode(), and a tensor made there cannot be updated in place outside it.
+
+    @torch.inference_mode()
     def get_observations(self) -> TensorDict:
         return self._observations()
 
+    @torch.inference_mode()
     def reset(self) -> TensorDict:
         """Reset every environment (a new field and start each)."""
         # the last observation handed out views the history buffer: refill a fresh one, not that one
@@ -155,6 +161,7 @@ class CropRowEnv(VecEnv):
         self._reset(self._env_ids, new_field=True)
         return self._observations()
 
+    @torch.inference_mode()
     def step(self, actions: torch.Tensor):
         omega_cmd = self._apply_action(actions)
         active = ~self.finished if self.cfg.mode == "eval" else None
@@ -231,11 +238,13 @@ class CropRowEnv(VecEnv):
         ids = active.nonzero().squeeze(1)
         frame = self.history[:, -1].clone()
         points = None
+        if self.cfg.observation == "points" or self.cfg.expose_points:
+            # every step carries every robot's scan, NaN (no returns) for finished ones, even once all are
+            points = torch.full((self.num_envs, self.lidar.cfg.num_points, 3), float("nan"), device=self.device)
         if ids.numel() > 0:
             frame_ids, points_ids = self._scan(ids)
             frame[ids] = frame_ids
-            if points_ids is not None:
-                points = torch.full((self.num_envs, *points_ids.shape[1:]), float("nan"), device=self.device)
+            if points is not None:
                 points[ids] = points_ids
         return frame, points
 

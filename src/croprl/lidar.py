@@ -234,7 +234,7 @@ def _gauss(key):
 
 
 @njit
-def _cast_one(e, params, seeds, poses, box, limit, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
+def _cast_one(e, params, seeds, poses, box, limit, limit_max, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
               points_out, map_out, map_constants, map_levels, want_points, want_map):  # fmt: skip
     mount_z, _max_range, min_range, noise_std, dropout = (lidar_scalars[0], lidar_scalars[1], lidar_scalars[2],
                                                          lidar_scalars[3], lidar_scalars[4])  # fmt: skip
@@ -287,8 +287,8 @@ def _cast_one(e, params, seeds, poses, box, limit, tan_el, cos_el, sin_el, cos_a
                 _splat_leaf(depth, ax, ay, ax + length * ca, ay + length * sa, base - mount_z,
                             base - droop - mount_z, width, tan_el, cos_az, sin_az, inv_dtheta)  # fmt: skip
     for k in range(channels):
-        if tan_el[k] < 0.0:
-            t_ground = mount_z / -tan_el[k]
+        t_ground = mount_z / -tan_el[k] if tan_el[k] < 0.0 else np.inf
+        if t_ground < limit_max[k]:  # else no column of this ring can return the ground
             for m in range(columns):
                 depth[m, k] = min(depth[m, k], t_ground)
 
@@ -330,10 +330,10 @@ def _cast_one(e, params, seeds, poses, box, limit, tan_el, cos_el, sin_el, cos_a
 
 
 @njit(parallel=True)
-def _cast_kernel(params, seeds, poses, box, limit, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
+def _cast_kernel(params, seeds, poses, box, limit, limit_max, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
                  points_out, map_out, map_constants, map_levels, want_points, want_map):  # fmt: skip
     for e in prange(params.shape[0]):
-        _cast_one(e, params, seeds, poses, box, limit, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
+        _cast_one(e, params, seeds, poses, box, limit, limit_max, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
                   points_out, map_out, map_constants, map_levels, want_points, want_map)  # fmt: skip
 
 
@@ -377,7 +377,7 @@ class Lidar:
         constants = row_map.float32_constants() if row_map is not None else np.zeros(4, np.float32)
         levels = row_map.levels if row_map is not None else 1
         _cast_kernel(params.detach().cpu().numpy(), seeds.cpu().numpy(), poses.cpu().numpy(), box,
-                     self._hit_limit(box),
+                     self._hit_limit(box), self._hit_limit(box).max(axis=0),
                      self._tan_el, self._cos_el, self._sin_el, self._cos_az, self._sin_az, self._scalars,
                      noise_keys.cpu().numpy(), points_out, map_out, constants, levels, points,
                      row_map is not None)  # fmt: skip

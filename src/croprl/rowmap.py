@@ -87,9 +87,9 @@ def accumulate_point(bits, x, y, z, constants, cells_x, cells_y, levels):
 
     `bits` is an int64 array of cells_x * cells_y words, bit k for height level k."""
     u, v, w = cell_coordinates(x, y, z, constants[0], constants[1], constants[2], constants[3])
-    # floor(u) is in [0, n) exactly when u is; NaN fails every comparison
+    # floor(u) is in [0, n) exactly when u is, and then equals int(u); NaN fails every comparison
     if u >= 0 and u < cells_x and v >= 0 and v < cells_y and w >= 0 and w < levels:
-        bits[math.floor(u) * cells_y + math.floor(v)] |= 1 << math.floor(w)
+        bits[int(u) * cells_y + int(v)] |= 1 << int(w)
 
 
 def _is_torch(points) -> bool:
