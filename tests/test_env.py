@@ -253,8 +253,10 @@ def test_eval_runs_to_success_and_finished_robots_stay_put():
     """Straight clean rows of 2 m and 3 m, zero action, no start heading: every robot reaches its row end
     (success); a finished robot stays finished, its pose frozen and its reward 0, while the others go on.
     extras carry each step's poses and raw scans (NaN for finished robots)."""
-    fields = (F.FieldConfig(amplitude=0.0, row_length=2.0, leaves_per_plant=0),
-              F.FieldConfig(amplitude=0.0, row_length=3.0, leaves_per_plant=0))  # fmt: skip
+    fields = (
+        F.FieldConfig(amplitude=0.0, row_length=2.0, leaves_per_plant=0),
+        F.FieldConfig(amplitude=0.0, row_length=3.0, leaves_per_plant=0),
+    )
     env = make_env(4, mode="eval", fields=fields, start_heading_deg=0.0)
     length = env.params[:, F.ROW_LENGTH]
     done_at = torch.full((4,), -1)

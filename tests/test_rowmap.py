@@ -217,8 +217,9 @@ def test_numba_accumulate_point_matches_row_map_on_border_points():
     bits = np.zeros(CFG.cells_x * CFG.cells_y, dtype=np.int64)
     constants = CFG.float32_constants()
     for x, y, z in pts:
-        accumulate_point(bits, np.float32(x), np.float32(y), np.float32(z), constants, CFG.cells_x, CFG.cells_y,
-                         CFG.levels)  # fmt: skip
+        accumulate_point(
+            bits, np.float32(x), np.float32(y), np.float32(z), constants, CFG.cells_x, CFG.cells_y, CFG.levels
+        )
     accumulate_point(bits, np.float32(np.nan), np.float32(0), np.float32(0), constants, 30, 30, 4)
     counts = np.array([bin(int(w)).count("1") for w in bits], dtype=np.float32).reshape(30, 30)
     np.testing.assert_array_equal(counts / 4, row_map(pts))
@@ -231,8 +232,9 @@ def test_lidar_maps_equal_row_map_of_its_points():
     n = 4
     params = F.sample_params([F.FieldConfig()], torch.arange(n), torch.Generator().manual_seed(3))
     seeds = torch.tensor([11, 22, 33, 44])
-    poses = torch.tensor([[5.0, 0.0, 0.0], [12.3, 0.05, 0.1], [40.0, -0.08, -0.15], [0.2, 0.0, 0.05]],
-                         dtype=torch.float64)  # fmt: skip
+    poses = torch.tensor(
+        [[5.0, 0.0, 0.0], [12.3, 0.05, 0.1], [40.0, -0.08, -0.15], [0.2, 0.0, 0.05]], dtype=torch.float64
+    )
     keys = torch.tensor([1, 2, 3, 4])
     for cfg in (CFG, RowMapConfig(x_min=-1.5)):
         points, maps = lidar.update(params, seeds, poses, keys, row_map=cfg, points=True)

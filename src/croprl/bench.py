@@ -77,8 +77,15 @@ def embree_scan_rate(env: CropRowEnv, sides: int = 32, tile: float = 50.0) -> di
         geometry = F.plants_in_box(env.params[e : e + 1], env.seeds[e : e + 1], sx - half, sx + half)
         offset = np.array([-sx, -sy + e * tile])
         near = (geometry["x"] - sx).abs().le(half) & (geometry["y"] - sy).abs().le(half)
-        parts.append(stalk_triangles(geometry["x"][near].numpy() + offset[0], geometry["y"][near].numpy() + offset[1],
-                                     geometry["radius"][near].numpy(), geometry["height"][near].numpy(), sides))  # fmt: skip
+        parts.append(
+            stalk_triangles(
+                geometry["x"][near].numpy() + offset[0],
+                geometry["y"][near].numpy() + offset[1],
+                geometry["radius"][near].numpy(),
+                geometry["height"][near].numpy(),
+                sides,
+            )
+        )
         corners = geometry["leaf_corners"].numpy()
         if len(corners):
             corners = corners + np.array([offset[0], offset[1], 0.0])
@@ -121,8 +128,10 @@ def run(sizes=(256, 1024, 4096), as_json: bool = False, steps: int | None = None
         result["env_steps_per_s"][str(n)] = round(rate, 1)
         result["reset_fraction"][str(n)] = round(reset_fraction, 4)
         result["peak_rss_mb"][str(n)] = round(peak_rss_mb(), 1)
-        out(f"  {n:5d} envs: {rate:9.0f} env steps/s  ({n_steps} steps, {100 * reset_fraction:.2f} % of steps reset, "
-            f"peak RSS {peak_rss_mb():.0f} MB)")  # fmt: skip
+        out(
+            f"  {n:5d} envs: {rate:9.0f} env steps/s  ({n_steps} steps, {100 * reset_fraction:.2f} % of steps reset, "
+            f"peak RSS {peak_rss_mb():.0f} MB)"
+        )
         if n == peer_envs:
             env_peer = env
         else:
@@ -135,8 +144,10 @@ def run(sizes=(256, 1024, 4096), as_json: bool = False, steps: int | None = None
     result["ratio"] = round(result["env_steps_per_s"].get(str(peer_envs), float("nan")) / embree["scans_per_s"], 2)
     result["full_scans_per_s_64"] = round(full_scan_rate(), 1)
     result["peak_memory_mb"] = round(peak_rss_mb(), 1)
-    out(f"  Embree (2 threads, {embree['triangles'] / 1e6:.1f} M triangles, {peer_envs} scans): "
-        f"{embree['scans_per_s']:.0f} scans/s")  # fmt: skip
+    out(
+        f"  Embree (2 threads, {embree['triangles'] / 1e6:.1f} M triangles, {peer_envs} scans): "
+        f"{embree['scans_per_s']:.0f} scans/s"
+    )
     out(f"  ratio env steps/s at {peer_envs} / Embree scans/s: {result['ratio']:.2f}  (target >= 15 at 1024)")
     out(f"  full 100 m scans (all points, 64 envs): {result['full_scans_per_s_64']:.0f} scans/s")
     out(f"  peak memory (RSS): {result['peak_memory_mb']:.0f} MB")

@@ -28,8 +28,10 @@ def _scan(args) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     np.savez_compressed(out, **scan)
     hits = int(np.isfinite(scan["points"][:, 0]).sum())
-    print(f"wrote {out}: {hits} of {len(scan['points'])} rays hit, {len(scan['plants'])} plants and "
-          f"{len(scan['leaves'])} leaves in range, row map occupancy {scan['row_map'].mean():.3f}")  # fmt: skip
+    print(
+        f"wrote {out}: {hits} of {len(scan['points'])} rays hit, {len(scan['plants'])} plants and "
+        f"{len(scan['leaves'])} leaves in range, row map occupancy {scan['row_map'].mean():.3f}"
+    )
     if args.png:
         png = out.with_suffix(".png") if args.png == "auto" else Path(args.png)
         draw_scan(scan, png)
@@ -67,8 +69,13 @@ def build_parser() -> argparse.ArgumentParser:
     scan.add_argument("--yaw", type=float, default=0.0, help="rad, robot heading in the world frame")
     scan.add_argument("--noise-free", action="store_true", help="no range noise or dropout (leaves stay)")
     scan.add_argument("--out", default="scan.npz", help="output .npz path")
-    scan.add_argument("--png", nargs="?", const="auto", default=None,
-                      help="also draw the scan and its row map (default path: OUT with .png)")  # fmt: skip
+    scan.add_argument(
+        "--png",
+        nargs="?",
+        const="auto",
+        default=None,
+        help="also draw the scan and its row map (default path: OUT with .png)",
+    )
     scan.set_defaults(run=_scan)
 
     bench = sub.add_parser("bench", help="env steps/s and Embree's scan rate, in one run")

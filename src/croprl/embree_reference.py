@@ -57,14 +57,20 @@ def ground_triangles(x_lo, x_hi, y_lo, y_hi) -> np.ndarray:
     return np.stack((p[[0, 1, 2]], p[[0, 2, 3]]))
 
 
-def field_triangles(params: torch.Tensor, seeds: torch.Tensor, x_lo: float, x_hi: float, sides: int,
-                    origin=(0.0, 0.0)) -> np.ndarray:  # fmt: skip
+def field_triangles(
+    params: torch.Tensor, seeds: torch.Tensor, x_lo: float, x_hi: float, sides: int, origin=(0.0, 0.0)
+) -> np.ndarray:
     """Every stalk, leaf and the ground of environment 0's field with nominal x in [x_lo, x_hi],
     shifted by -origin (keep coordinates small: Embree works in float32)."""
     geometry = F.plants_in_box(params, seeds, x_lo, x_hi)
     ox, oy = origin
-    stalks = stalk_triangles(geometry["x"].numpy() - ox, geometry["y"].numpy() - oy,
-                             geometry["radius"].numpy(), geometry["height"].numpy(), sides)  # fmt: skip
+    stalks = stalk_triangles(
+        geometry["x"].numpy() - ox,
+        geometry["y"].numpy() - oy,
+        geometry["radius"].numpy(),
+        geometry["height"].numpy(),
+        sides,
+    )
     corners = geometry["leaf_corners"].numpy() - np.array([ox, oy, 0.0])
     parts = [stalks, ground_triangles(x_lo - ox - 200, x_hi - ox + 200, -500 - oy, 500 - oy)]
     if len(corners):
@@ -105,6 +111,11 @@ def scan_directions(cfg: LidarConfig, yaw: float) -> np.ndarray:
     el = cfg.elevations()
     az = cfg.azimuths() + yaw
     d = np.stack(
-        (np.cos(el)[None] * np.cos(az)[:, None], np.cos(el)[None] * np.sin(az)[:, None],
-         np.broadcast_to(np.sin(el)[None], (len(az), len(el)))), axis=-1)  # fmt: skip
+        (
+            np.cos(el)[None] * np.cos(az)[:, None],
+            np.cos(el)[None] * np.sin(az)[:, None],
+            np.broadcast_to(np.sin(el)[None], (len(az), len(el))),
+        ),
+        axis=-1,
+    )
     return d.reshape(-1, 3)

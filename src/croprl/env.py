@@ -133,9 +133,18 @@ class CropRowEnv(VecEnv):
             self._frame_shape = (self.lidar.cfg.num_points, 3)
             el = torch.as_tensor(self.lidar.cfg.elevations(), device=dev)
             az = torch.as_tensor(self.lidar.cfg.azimuths(), device=dev)
-            self._ray_dirs = torch.stack(
-                (torch.cos(el)[None] * torch.cos(az)[:, None], torch.cos(el)[None] * torch.sin(az)[:, None],
-                 torch.sin(el)[None].expand(len(az), -1)), dim=-1).reshape(-1, 3).float()  # fmt: skip
+            self._ray_dirs = (
+                torch.stack(
+                    (
+                        torch.cos(el)[None] * torch.cos(az)[:, None],
+                        torch.cos(el)[None] * torch.sin(az)[:, None],
+                        torch.sin(el)[None].expand(len(az), -1),
+                    ),
+                    dim=-1,
+                )
+                .reshape(-1, 3)
+                .float()
+            )
         self.history = torch.zeros(n, cfg.history, *self._frame_shape, dtype=torch.float32, device=dev)
         self.last_points: torch.Tensor | None = None
         self.extras: dict = {}
@@ -178,8 +187,12 @@ class CropRowEnv(VecEnv):
         self.extras = {"time_outs": truncated.clone(), "log": self._episode_log(dones, terminated)}
         if self.cfg.mode == "eval":
             self.finished |= dones
-            self.extras.update(pose=self.pose.clone(), finished=self.finished.clone(), success=self.success.clone(),
-                               collided=self.collided.clone())  # fmt: skip
+            self.extras.update(
+                pose=self.pose.clone(),
+                finished=self.finished.clone(),
+                success=self.success.clone(),
+                collided=self.collided.clone(),
+            )
         elif dones.any():
             self._reset(dones.nonzero().squeeze(1), new_field=True)
         self.last_points = points
@@ -254,9 +267,15 @@ class CropRowEnv(VecEnv):
         # counter-based noise: one key per (run, environment, scan), independent of what is culled
         keys = torch_combine(torch_combine(torch.full_like(ids, self._run_key), ids), self._scan_count[ids])
         self._scan_count[ids] += 1
-        points, maps = self.lidar.update(self.params[ids], self.seeds[ids], self.pose[ids], keys,
-                                         row_map=self.world.row_map, points=want_points,
-                                         backend=self.cfg.lidar_backend)  # fmt: skip
+        points, maps = self.lidar.update(
+            self.params[ids],
+            self.seeds[ids],
+            self.pose[ids],
+            keys,
+            row_map=self.world.row_map,
+            points=want_points,
+            backend=self.cfg.lidar_backend,
+        )
         frame = maps if self.cfg.observation == "row_map" else self._normalize_points(points)
         return frame, points
 
@@ -381,8 +400,9 @@ class CropRowEnv(VecEnv):
     def _touching(self, ids: torch.Tensor) -> torch.Tensor:
         cfg = self.robot_cfg
         leaves = self._max_leaves if self.world.leaves_collide else 0
-        plants, leaf_geometry = R.nearby_plants(self.params[ids], self.seeds[ids], self.pose[ids],
-                                                cfg.half_diagonal + 0.05, leaves)  # fmt: skip
+        plants, leaf_geometry = R.nearby_plants(
+            self.params[ids], self.seeds[ids], self.pose[ids], cfg.half_diagonal + 0.05, leaves
+        )
         hit = R.footprint_hits_stalks(self.pose[ids], plants, cfg)
         if leaf_geometry is not None:
             hit |= R.footprint_hits_leaves(self.pose[ids], leaf_geometry, cfg)

@@ -88,12 +88,27 @@ class FieldConfig:
     def ranges(self) -> list[tuple[float, float]]:
         """(lo, hi) per parameter column, in column order."""
         order = [
-            self.amplitude, self.frequency, self.row_spacing, self.plant_spacing, self.jitter,
-            self.gap_prob, self.radius_min, self.radius_max, self.height_min, self.height_max,
-            float(self.leaves_per_plant), self.leaf_height_min, self.leaf_height_max,
-            self.leaf_reach_min, self.leaf_reach_max, self.leaf_droop_max, self.leaf_width_min,
-            self.leaf_width_max, float(self.rows_per_side), self.row_length,
-        ]  # fmt: skip
+            self.amplitude,
+            self.frequency,
+            self.row_spacing,
+            self.plant_spacing,
+            self.jitter,
+            self.gap_prob,
+            self.radius_min,
+            self.radius_max,
+            self.height_min,
+            self.height_max,
+            float(self.leaves_per_plant),
+            self.leaf_height_min,
+            self.leaf_height_max,
+            self.leaf_reach_min,
+            self.leaf_reach_max,
+            self.leaf_droop_max,
+            self.leaf_width_min,
+            self.leaf_width_max,
+            float(self.rows_per_side),
+            self.row_length,
+        ]
         return [(float(v[0]), float(v[1])) if isinstance(v, tuple | list) else (float(v), float(v)) for v in order]
 
     def max_value(self, name: str) -> float:
@@ -128,12 +143,23 @@ def validate_field_config(cfg: FieldConfig) -> None:
     _check_range("row_length", cfg.row_length, positive=True)
     for name in ("radius_min", "radius_max", "height_min", "height_max"):
         _check_range(name, getattr(cfg, name), positive=True)
-    for name in ("leaf_height_min", "leaf_height_max", "leaf_reach_min", "leaf_reach_max",
-                 "leaf_droop_max", "leaf_width_min", "leaf_width_max"):  # fmt: skip
+    for name in (
+        "leaf_height_min",
+        "leaf_height_max",
+        "leaf_reach_min",
+        "leaf_reach_max",
+        "leaf_droop_max",
+        "leaf_width_min",
+        "leaf_width_max",
+    ):
         _check_range(name, getattr(cfg, name), low=0.0)
-    for lo, hi in (("radius_min", "radius_max"), ("height_min", "height_max"),
-                   ("leaf_height_min", "leaf_height_max"), ("leaf_reach_min", "leaf_reach_max"),
-                   ("leaf_width_min", "leaf_width_max")):  # fmt: skip
+    for lo, hi in (
+        ("radius_min", "radius_max"),
+        ("height_min", "height_max"),
+        ("leaf_height_min", "leaf_height_max"),
+        ("leaf_reach_min", "leaf_reach_max"),
+        ("leaf_width_min", "leaf_width_max"),
+    ):
         if getattr(cfg, lo) > getattr(cfg, hi):
             raise ValueError(f"FieldConfig: {lo} {getattr(cfg, lo)} > {hi} {getattr(cfg, hi)}")
     if int(cfg.leaves_per_plant) != cfg.leaves_per_plant or cfg.leaves_per_plant < 0:

@@ -72,8 +72,9 @@ class LidarConfig:
         if self.columns < 1:
             raise ValueError(f"LidarConfig.columns must be >= 1, got {self.columns}")
         if not self.rings or any(r < 0 or r >= len(self.elevations_deg) for r in self.rings):
-            raise ValueError(f"LidarConfig.rings must index elevations_deg (0..{len(self.elevations_deg) - 1}), "
-                             f"got {self.rings}")  # fmt: skip
+            raise ValueError(
+                f"LidarConfig.rings must index elevations_deg (0..{len(self.elevations_deg) - 1}), got {self.rings}"
+            )
         if list(self.rings) != sorted(set(self.rings)):
             raise ValueError(f"LidarConfig.rings must be ascending without repeats, got {self.rings}")
         if list(self.elevations_deg) != sorted(self.elevations_deg):
@@ -234,10 +235,35 @@ def _gauss(key):
 
 
 @njit
-def _cast_one(e, params, seeds, poses, box, limit, limit_max, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
-              points_out, map_out, map_constants, map_levels, want_points, want_map):  # fmt: skip
-    mount_z, _max_range, min_range, noise_std, dropout = (lidar_scalars[0], lidar_scalars[1], lidar_scalars[2],
-                                                         lidar_scalars[3], lidar_scalars[4])  # fmt: skip
+def _cast_one(
+    e,
+    params,
+    seeds,
+    poses,
+    box,
+    limit,
+    limit_max,
+    tan_el,
+    cos_el,
+    sin_el,
+    cos_az,
+    sin_az,
+    lidar_scalars,
+    noise_keys,
+    points_out,
+    map_out,
+    map_constants,
+    map_levels,
+    want_points,
+    want_map,
+):
+    mount_z, _max_range, min_range, noise_std, dropout = (
+        lidar_scalars[0],
+        lidar_scalars[1],
+        lidar_scalars[2],
+        lidar_scalars[3],
+        lidar_scalars[4],
+    )
     columns = cos_az.shape[0]
     channels = tan_el.shape[0]
     inv_dtheta = columns / (2.0 * math.pi)
@@ -284,8 +310,20 @@ def _cast_one(e, params, seeds, poses, box, limit, limit_max, tan_el, cos_el, si
                     continue
                 ca, sa = math.cos(azimuth - yaw), math.sin(azimuth - yaw)
                 ax, ay = px + radius * ca, py + radius * sa
-                _splat_leaf(depth, ax, ay, ax + length * ca, ay + length * sa, base - mount_z,
-                            base - droop - mount_z, width, tan_el, cos_az, sin_az, inv_dtheta)  # fmt: skip
+                _splat_leaf(
+                    depth,
+                    ax,
+                    ay,
+                    ax + length * ca,
+                    ay + length * sa,
+                    base - mount_z,
+                    base - droop - mount_z,
+                    width,
+                    tan_el,
+                    cos_az,
+                    sin_az,
+                    inv_dtheta,
+                )
     for k in range(channels):
         t_ground = mount_z / -tan_el[k] if tan_el[k] < 0.0 else np.inf
         if t_ground < limit_max[k]:  # else no column of this ring can return the ground
@@ -330,11 +368,50 @@ def _cast_one(e, params, seeds, poses, box, limit, limit_max, tan_el, cos_el, si
 
 
 @njit(parallel=True)
-def _cast_kernel(params, seeds, poses, box, limit, limit_max, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
-                 points_out, map_out, map_constants, map_levels, want_points, want_map):  # fmt: skip
+def _cast_kernel(
+    params,
+    seeds,
+    poses,
+    box,
+    limit,
+    limit_max,
+    tan_el,
+    cos_el,
+    sin_el,
+    cos_az,
+    sin_az,
+    lidar_scalars,
+    noise_keys,
+    points_out,
+    map_out,
+    map_constants,
+    map_levels,
+    want_points,
+    want_map,
+):
     for e in prange(params.shape[0]):
-        _cast_one(e, params, seeds, poses, box, limit, limit_max, tan_el, cos_el, sin_el, cos_az, sin_az, lidar_scalars, noise_keys,
-                  points_out, map_out, map_constants, map_levels, want_points, want_map)  # fmt: skip
+        _cast_one(
+            e,
+            params,
+            seeds,
+            poses,
+            box,
+            limit,
+            limit_max,
+            tan_el,
+            cos_el,
+            sin_el,
+            cos_az,
+            sin_az,
+            lidar_scalars,
+            noise_keys,
+            points_out,
+            map_out,
+            map_constants,
+            map_levels,
+            want_points,
+            want_map,
+        )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -352,13 +429,22 @@ class Lidar:
         az = cfg.azimuths()
         self._tan_el, self._cos_el, self._sin_el = np.tan(el), np.cos(el), np.sin(el)
         self._cos_az, self._sin_az = np.cos(az), np.sin(az)
-        self._scalars = np.array([cfg.mount_height, cfg.max_range, cfg.min_range, cfg.range_noise_std,
-                                  cfg.dropout_prob], dtype=np.float64)  # fmt: skip
+        self._scalars = np.array(
+            [cfg.mount_height, cfg.max_range, cfg.min_range, cfg.range_noise_std, cfg.dropout_prob], dtype=np.float64
+        )
         self._limits: dict[tuple, np.ndarray] = {}
         self.ring = torch.as_tensor(cfg.ring_of_points().astype(np.int64), device=self.device)
 
-    def update(self, params: torch.Tensor, seeds: torch.Tensor, robot_poses: torch.Tensor, noise_keys: torch.Tensor,
-               row_map: RowMapConfig | None = None, points: bool = True, backend: str = "auto"):  # fmt: skip
+    def update(
+        self,
+        params: torch.Tensor,
+        seeds: torch.Tensor,
+        robot_poses: torch.Tensor,
+        noise_keys: torch.Tensor,
+        row_map: RowMapConfig | None = None,
+        points: bool = True,
+        backend: str = "auto",
+    ):
         """Scan. Returns (points (N, P, 3) float32 or None, row maps (N, X, Y) float32 or None).
 
         With `row_map` given and `points=False`, only geometry that can reach the row map's region
@@ -376,11 +462,27 @@ class Lidar:
         map_out = np.empty((n if row_map is not None else 1, *cells), dtype=np.float32)
         constants = row_map.float32_constants() if row_map is not None else np.zeros(4, np.float32)
         levels = row_map.levels if row_map is not None else 1
-        _cast_kernel(params.detach().cpu().numpy(), seeds.cpu().numpy(), poses.cpu().numpy(), box,
-                     self._hit_limit(box), self._hit_limit(box).max(axis=0),
-                     self._tan_el, self._cos_el, self._sin_el, self._cos_az, self._sin_az, self._scalars,
-                     noise_keys.cpu().numpy(), points_out, map_out, constants, levels, points,
-                     row_map is not None)  # fmt: skip
+        _cast_kernel(
+            params.detach().cpu().numpy(),
+            seeds.cpu().numpy(),
+            poses.cpu().numpy(),
+            box,
+            self._hit_limit(box),
+            self._hit_limit(box).max(axis=0),
+            self._tan_el,
+            self._cos_el,
+            self._sin_el,
+            self._cos_az,
+            self._sin_az,
+            self._scalars,
+            noise_keys.cpu().numpy(),
+            points_out,
+            map_out,
+            constants,
+            levels,
+            points,
+            row_map is not None,
+        )
         pts = torch.from_numpy(points_out).to(self.device) if points else None
         maps = torch.from_numpy(map_out).to(self.device) if row_map is not None else None
         return pts, maps
@@ -410,8 +512,12 @@ class Lidar:
         per_env = self.cfg.columns * len(self.cfg.rings) * 6 * 5 * span / 0.25 * float(params[:, F.ROWS_PER_SIDE].max())
         budget = 4e8 if params.device.type == "cuda" else 3e7
         chunk = max(1, int(budget // per_env))
-        outs = [self._cast_torch(params[i : i + chunk], seeds[i : i + chunk], poses[i : i + chunk],
-                                 noise_keys[i : i + chunk], box) for i in range(0, params.shape[0], chunk)]  # fmt: skip
+        outs = [
+            self._cast_torch(
+                params[i : i + chunk], seeds[i : i + chunk], poses[i : i + chunk], noise_keys[i : i + chunk], box
+            )
+            for i in range(0, params.shape[0], chunk)
+        ]
         points = torch.cat(outs)
         maps = None
         if row_map is not None:
@@ -471,8 +577,10 @@ class Lidar:
 
             def to_sensor(xw, yw):
                 dx, dy = xw - sx[..., None, None], yw - sy[..., None, None]
-                return (c[..., None, None] * dx + s[..., None, None] * dy,
-                        -s[..., None, None] * dx + c[..., None, None] * dy)  # fmt: skip
+                return (
+                    c[..., None, None] * dx + s[..., None, None] * dy,
+                    -s[..., None, None] * dx + c[..., None, None] * dy,
+                )
 
             ax, ay = to_sensor(lv["x0"], lv["y0"])
             bx, by = to_sensor(lv["x1"], lv["y1"])
@@ -509,7 +617,9 @@ class Lidar:
         g = table[i] + frac * (table[i + 1] - table[i])
         rng = depth / cos_el + cfg.range_noise_std * g
         hit = hit & (torch_uniform(key, 2) >= cfg.dropout_prob) & (rng >= cfg.min_range) & (rng > 0)
-        pts = torch.stack((rng * cos_el * cos_az[None, :, None], rng * cos_el * sin_az[None, :, None],
-                           rng * sin_el.expand_as(rng)), dim=-1).to(torch.float32)  # fmt: skip
+        pts = torch.stack(
+            (rng * cos_el * cos_az[None, :, None], rng * cos_el * sin_az[None, :, None], rng * sin_el.expand_as(rng)),
+            dim=-1,
+        ).to(torch.float32)
         pts = torch.where(hit[..., None], pts, torch.nan)
         return pts.reshape(n, cfg.num_points, 3)

@@ -37,8 +37,11 @@ class RowMapConfig:
                 raise ValueError(f"RowMapConfig.{name} must be a finite number, got {value!r}")
         if self.voxel_size <= 0:
             raise ValueError(f"RowMapConfig.voxel_size must be > 0, got {self.voxel_size}")
-        for name, extent in (("x_length", self.x_length), ("y_length", self.y_length),
-                             ("z_max - z_min", self.z_max - self.z_min)):  # fmt: skip
+        for name, extent in (
+            ("x_length", self.x_length),
+            ("y_length", self.y_length),
+            ("z_max - z_min", self.z_max - self.z_min),
+        ):
             cells = extent / self.voxel_size
             if extent <= 0 or abs(cells - round(cells)) > 1e-6:
                 raise ValueError(
@@ -131,15 +134,17 @@ def _row_map_torch(points, config: RowMapConfig):
         raise ValueError(f"row_map expects floating-point points, got dtype {points.dtype}")
     batch_shape = points.shape[:-2]
     flat = points.reshape(-1, points.shape[-2], 3).to(torch.float32)
-    x0, y0, z0, delta = (torch.tensor(v, dtype=torch.float32, device=points.device)
-                         for v in config.float32_constants())  # fmt: skip
+    x0, y0, z0, delta = (torch.tensor(v, dtype=torch.float32, device=points.device) for v in config.float32_constants())
     i, j, k = (torch.floor(c) for c in _cell_coordinates(flat[..., 0], flat[..., 1], flat[..., 2], x0, y0, z0, delta))
     valid = (i >= 0) & (i < config.cells_x) & (j >= 0) & (j < config.cells_y) & (k >= 0) & (k < config.levels)
     batch = torch.arange(flat.shape[0], device=points.device)[:, None].expand_as(i)
-    voxel = ((batch * config.cells_x + i.long().clamp(0, config.cells_x - 1)) * config.cells_y
-             + j.long().clamp(0, config.cells_y - 1)) * config.levels + k.long().clamp(0, config.levels - 1)  # fmt: skip
-    occupied = torch.zeros(flat.shape[0] * config.cells_x * config.cells_y * config.levels,
-                           dtype=torch.bool, device=points.device)  # fmt: skip
+    voxel = (
+        (batch * config.cells_x + i.long().clamp(0, config.cells_x - 1)) * config.cells_y
+        + j.long().clamp(0, config.cells_y - 1)
+    ) * config.levels + k.long().clamp(0, config.levels - 1)
+    occupied = torch.zeros(
+        flat.shape[0] * config.cells_x * config.cells_y * config.levels, dtype=torch.bool, device=points.device
+    )
     occupied[voxel[valid]] = True
     occupied = occupied.view(flat.shape[0], config.cells_x, config.cells_y, config.levels)
     maps = occupied.sum(dim=-1, dtype=torch.float32) / config.levels

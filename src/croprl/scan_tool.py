@@ -19,8 +19,15 @@ from croprl.lidar import Lidar
 from croprl.world import make_world
 
 
-def take_scan(world_name: str = "default", noise_free: bool = False, x: float = 0.0, y: float = 0.0,
-              yaw: float = 0.0, seed: int = 0, **field_params) -> dict:  # fmt: skip
+def take_scan(
+    world_name: str = "default",
+    noise_free: bool = False,
+    x: float = 0.0,
+    y: float = 0.0,
+    yaw: float = 0.0,
+    seed: int = 0,
+    **field_params,
+) -> dict:
     """Scan the field (parameters at SPEC.md's defaults unless given) from a world-frame robot pose."""
     for name, value in (("x", x), ("y", y), ("yaw", yaw)):
         if not math.isfinite(value):
@@ -54,8 +61,15 @@ def take_scan(world_name: str = "default", noise_free: bool = False, x: float = 
         "pose": np.array([x, y, yaw]),
         "sensor_height": np.array(lidar_cfg.mount_height),
         "world": np.array(world.name),
-        "row_map_config": np.array([world.row_map.x_min, world.row_map.y_min, world.row_map.x_length,
-                                    world.row_map.y_length, world.row_map.voxel_size]),  # fmt: skip
+        "row_map_config": np.array(
+            [
+                world.row_map.x_min,
+                world.row_map.y_min,
+                world.row_map.x_length,
+                world.row_map.y_length,
+                world.row_map.voxel_size,
+            ]
+        ),
     }
 
 
@@ -85,8 +99,14 @@ def draw_scan(scan: dict, path: Path) -> None:
     fig.colorbar(sc, ax=top, label="ring")
     rm = scan["row_map_config"]
     top.add_patch(plt.Rectangle((rm[0], rm[1]), rm[2], rm[3], fill=False, ls="--", color="k", label="row-map region"))
-    top.set(xlim=(-6, 6), ylim=(-4, 4), aspect="equal", xlabel="x forward (m)", ylabel="y left (m)",
-            title=f"scan at x={x:.2f} y={y:.2f} yaw={yaw:.2f} rad ({scan['world']} world)")  # fmt: skip
+    top.set(
+        xlim=(-6, 6),
+        ylim=(-4, 4),
+        aspect="equal",
+        xlabel="x forward (m)",
+        ylabel="y left (m)",
+        title=f"scan at x={x:.2f} y={y:.2f} yaw={yaw:.2f} rad ({scan['world']} world)",
+    )
     top.legend(loc="upper left", fontsize=7)
     # the row map in the same orientation as the top view: x forward to the right, y left up
     rm = scan["row_map_config"]
