@@ -2,8 +2,11 @@
 
 One control step is a short list of named phases:
 
-    apply action -> simulate (substeps + collision) -> sense (scan -> row map -> history)
-    -> reward -> done -> reset finished environments -> observe
+    apply action -> simulate (substeps + collision) -> reward -> done -> reset finished environments
+    -> sense (scan -> row map -> history) -> observe
+
+Finished environments are reset before the scan, so one batched scan serves every environment (a
+new episode's history is its first map, tau times), as in Isaac Lab.
 
 The data flow the paper describes, scan -> row map -> history -> policy -> omega, is `step` plus
 the policy. Observation groups (a TensorDict): "policy", the actor's input (the last tau row maps,
@@ -150,6 +153,7 @@ class CropRowEnv(VecEnv):
         self.extras: dict = {}
         with torch.inference_mode():
             self._reset(self._env_ids, new_field=True)
+            self._begin_history()
 
     # ------------------------------------------------------------------------------------------
     # VecEnv
@@ -165,9 +169,8 @@ class CropRowEnv(VecEnv):
     @torch.inference_mode()
     def reset(self) -> TensorDict:
         """Reset every environment (a new field and start each)."""
-        # the last observation handed out views the history buffer: refill a fresh one, not that one
-        self.history = self.history.clone()
         self._reset(self._env_ids, new_field=True)
+        self._begin_history()
         return self._observations()
 
     @torch.inference_mode()
@@ -176,8 +179,6 @@ class CropRowEnv(VecEnv):
         active = ~self.finished if self.cfg.mode == "eval" else None
         x_before = self.pose[:, 0].clone()
         collided = self._simulate(omega_cmd, active)
-        frame, points = self._sense(active)
-        self.history = torch.cat((self.history[:, 1:], frame[:, None]), dim=1)
         reward = self._reward(x_before, omega_cmd, collided, active)
         terminated, truncated = self._done(collided)
         if active is not None:
@@ -185,6 +186,7 @@ class CropRowEnv(VecEnv):
         self.omega_prev = torch.where(active, omega_cmd, self.omega_prev) if active is not None else omega_cmd
         dones = terminated | truncated
         self.extras = {"time_outs": truncated.clone(), "log": self._episode_log(dones, terminated)}
+        new_episodes = None
         if self.cfg.mode == "eval":
             self.finished |= dones
             self.extras.update(
@@ -194,7 +196,13 @@ class CropRowEnv(VecEnv):
                 collided=self.collided.clone(),
             )
         elif dones.any():
-            self._reset(dones.nonzero().squeeze(1), new_field=True)
+            new_episodes = dones.nonzero().squeeze(1)
+            self._reset(new_episodes, new_field=True)
+        # one scan of every environment, the first scans of new episodes included
+        frame, points = self._sense(active)
+        self.history = torch.cat((self.history[:, 1:], frame[:, None]), dim=1)
+        if new_episodes is not None:
+            self.history[new_episodes] = frame[new_episodes, None].expand(-1, self.cfg.history, *self._frame_shape)
         self.last_points = points
         if points is not None and self.cfg.expose_points:
             self.extras["points"] = points
@@ -378,9 +386,11 @@ class CropRowEnv(VecEnv):
         self.finished[ids] = False
         self.success[ids] = False
         self.collided[ids] = False
-        frame, points = self._scan(ids)
-        self.history[ids] = frame[:, None].expand(-1, cfg.history, *self._frame_shape)
-        self.last_points = points
+
+    def _begin_history(self):
+        """Scan every environment and fill its history with that first frame (a fresh tensor)."""
+        frame, self.last_points = self._sense(None)
+        self.history = frame[:, None].expand(-1, self.cfg.history, *self._frame_shape).clone()
 
     def _draw_start(self, ids: torch.Tensor, length: torch.Tensor):
         cfg, g, n = self.cfg, self._generator, ids.numel()

@@ -137,6 +137,29 @@ def cull_box(cfg: LidarConfig, row_map: RowMapConfig | None) -> np.ndarray:
 # ----------------------------------------------------------------------------------------------
 
 
+_ANGLE_MARGIN = 2e-5  # rad, more than the error of _fast_atan2 (1e-5): column ranges stay supersets
+
+
+@njit
+def _fast_atan2(y, x):
+    """atan2 to within 1e-5 rad (Abramowitz & Stegun 4.4.49), several times cheaper than libm's.
+
+    Used only to pick which columns to test; each column's hit is then decided exactly, and the
+    range is widened by _ANGLE_MARGIN, so the result equals testing every column."""
+    ax, ay = abs(x), abs(y)
+    if ax == 0.0 and ay == 0.0:
+        return 0.0
+    swap = ay > ax
+    z = ax / ay if swap else ay / ax
+    z2 = z * z
+    a = z * (0.9998660 + z2 * (-0.3302995 + z2 * (0.1801410 + z2 * (-0.0851330 + z2 * 0.0208351))))
+    if swap:
+        a = 0.5 * math.pi - a
+    if x < 0.0:
+        a = math.pi - a
+    return -a if y < 0.0 else a
+
+
 @njit
 def _splat_stalk(depth, px, py, radius, top, tan_el, cos_az, sin_az, inv_dtheta):
     """Nearest hits of one stalk (sensor-frame centre px, py; top z relative to the sensor)."""
@@ -144,9 +167,8 @@ def _splat_stalk(depth, px, py, radius, top, tan_el, cos_az, sin_az, inv_dtheta)
     d2 = px * px + py * py
     if d2 <= radius * radius:
         return
-    d = math.sqrt(d2)
-    phi = math.atan2(py, px)
-    alpha = math.asin(radius / d)
+    phi = _fast_atan2(py, px)
+    alpha = radius / math.sqrt(d2 - radius * radius) + _ANGLE_MARGIN  # tan(half-width) >= half-width
     m_lo = math.ceil((phi - alpha) * inv_dtheta)
     m_hi = math.floor((phi + alpha) * inv_dtheta)
     if m_lo < 0:
@@ -192,13 +214,14 @@ def _splat_leaf(depth, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, 
             mask |= 1 << k
     if mask == 0:
         return
-    phi_a = math.atan2(ay, ax)
-    dphi = math.atan2(by, bx) - phi_a
+    phi_a = _fast_atan2(ay, ax)
+    dphi = _fast_atan2(by, bx) - phi_a
     if dphi > math.pi:
         dphi -= 2.0 * math.pi
     elif dphi < -math.pi:
         dphi += 2.0 * math.pi
-    lo, hi = min(phi_a, phi_a + dphi), max(phi_a, phi_a + dphi)
+    lo = min(phi_a, phi_a + dphi) - _ANGLE_MARGIN
+    hi = max(phi_a, phi_a + dphi) + _ANGLE_MARGIN
     cross_a = ax * dy - ay * dx
     m_lo = math.ceil(lo * inv_dtheta)
     m_hi = math.floor(hi * inv_dtheta)
@@ -227,8 +250,8 @@ def _splat_leaf(depth, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, 
 
 @njit
 def _gauss(key):
-    """Truncated standard normal from one hash: 14 bits index the quantile table, 10 interpolate."""
-    h = combine(key, 0) >> 8
+    """Truncated standard normal from a ray's hash: 14 bits index the quantile table, 10 interpolate."""
+    h = key >> 8
     i = h >> 10
     frac = (h & 1023) * (1.0 / 1024.0)
     return NORMAL_TABLE[i] + frac * (NORMAL_TABLE[i + 1] - NORMAL_TABLE[i])
@@ -339,10 +362,12 @@ def _cast_one(
             rng = 0.0
             if hit:
                 key = combine(noise_keys[e], ray)
-                if uniform(key, 2) < dropout:
+                if dropout > 0.0 and uniform(key, 2) < dropout:
                     hit = False
                 else:
-                    rng = t / cos_el[k] + noise_std * _gauss(key)
+                    rng = t / cos_el[k]
+                    if noise_std > 0.0:
+                        rng += noise_std * _gauss(key)
                     hit = rng >= min_range and rng > 0.0
             if hit:
                 x = np.float32(rng * cos_el[k] * cos_az[m])
@@ -610,7 +635,7 @@ class Lidar:
         hit = hit & (hy <= box_t[3])
         ray = torch.arange(cfg.num_points, device=dev).view(1, cfg.columns, -1)
         key = torch_combine(noise_keys.view(n, 1, 1), ray)
-        h = torch_combine(key, 0) >> 8
+        h = key >> 8
         i = h >> 10
         frac = (h & 1023).double() * (1.0 / 1024.0)
         table = torch.as_tensor(NORMAL_TABLE, device=dev)
