@@ -48,8 +48,9 @@ def _bench(args) -> int:
 
 
 def _train(args) -> int:
-    print("croprl train: not yet. PPO training (issue #3) is the next piece of work; the simulator it will")
-    print("train in is ready: try `croprl scan --png auto` to see what the robot sees, `croprl bench` for speed.")
+    from croprl.train import run
+
+    run(args)
     return 0
 
 
@@ -84,7 +85,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--steps", type=int, default=None, help="timed steps per size (default: about 30k env steps)")
     bench.set_defaults(run=_bench)
 
-    train = sub.add_parser("train", help="train a policy (not yet)")
+    from croprl.train import add_arguments
+
+    train = sub.add_parser("train", help="train a policy with rsl-rl PPO (default preset: cpu)")
+    add_arguments(train)
     train.set_defaults(run=_train)
     return parser
 
@@ -93,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
-    except ValueError as error:
+    except ValueError as error:  # includes CheckpointError
         print(f"croprl {args.command}: error: {error}", file=sys.stderr)
         return 2
 

@@ -58,6 +58,7 @@ class EnvConfig:
     smoothness_sigma: float = 0.5  # (rad/s)^2, r_pen = clip(1 - (omega_k - omega_{k-1})^2 / sigma, 0, 1)
     collision_penalty: float = 1.0  # r_col on the step that collides
     expose_points: bool | None = None  # put raw scans in extras each step (default: on in eval mode)
+    autoreset: bool = True  # training mode: reset finished environments inside step (else they wait, frozen)
     seed: int = 0
     device: str = "cpu"
     lidar_backend: str = "auto"  # "numba" (CPU kernel), "torch" (batched; the CUDA path), "auto": by device
@@ -129,6 +130,8 @@ class CropRowEnv(VecEnv):
         self.success = torch.zeros(n, dtype=torch.bool, device=dev)
         self.collided = torch.zeros(n, dtype=torch.bool, device=dev)
         self.time_cap = torch.full((n,), self.max_episode_length, dtype=torch.long, device=dev)
+        # evaluation, and training without autoreset, keep finished environments frozen
+        self._freezes = cfg.mode == "eval" or not cfg.autoreset
         row_map = self.world.row_map
         if cfg.observation == "row_map":
             self._frame_shape = row_map.shape
@@ -174,9 +177,20 @@ class CropRowEnv(VecEnv):
         return self._observations()
 
     @torch.inference_mode()
+    def reset_envs(self, ids: torch.Tensor) -> TensorDict:
+        """Start new episodes (new fields) in environments `ids` only; returns every observation."""
+        ids = torch.as_tensor(ids, dtype=torch.long, device=self.device).reshape(-1)
+        if ids.numel():
+            self._reset(ids, new_field=True)
+            frame, _ = self._scan(ids)
+            self.history = self.history.clone()
+            self.history[ids] = frame[:, None].expand(-1, self.cfg.history, *self._frame_shape)
+        return self._observations()
+
+    @torch.inference_mode()
     def step(self, actions: torch.Tensor):
         omega_cmd = self._apply_action(actions)
-        active = ~self.finished if self.cfg.mode == "eval" else None
+        active = ~self.finished if self._freezes else None
         x_before = self.pose[:, 0].clone()
         collided = self._simulate(omega_cmd, active)
         reward = self._reward(x_before, omega_cmd, collided, active)
@@ -187,15 +201,16 @@ class CropRowEnv(VecEnv):
         dones = terminated | truncated
         self.extras = {"time_outs": truncated.clone(), "log": self._episode_log(dones, terminated)}
         new_episodes = None
-        if self.cfg.mode == "eval":
+        if self._freezes:
             self.finished |= dones
+        if self.cfg.mode == "eval":
             self.extras.update(
                 pose=self.pose.clone(),
                 finished=self.finished.clone(),
                 success=self.success.clone(),
                 collided=self.collided.clone(),
             )
-        elif dones.any():
+        elif dones.any() and not self._freezes:
             new_episodes = dones.nonzero().squeeze(1)
             self._reset(new_episodes, new_field=True)
         # one scan of every environment, the first scans of new episodes included
@@ -315,7 +330,7 @@ class CropRowEnv(VecEnv):
         return terminated, timed_out & ~terminated
 
     def _episode_log(self, dones: torch.Tensor, terminated: torch.Tensor) -> dict:
-        if self.cfg.mode == "eval":
+        if self._freezes:
             dones = dones & ~self.finished
         if not dones.any():
             return {}

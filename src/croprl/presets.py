@@ -1,0 +1,92 @@
+"""Training presets as plain dicts (rsl-rl style), and their command-line overrides.
+
+`paper` is Table 2 of the paper via rsl-rl PPO. The paper states nothing else, so every other value
+is rsl-rl's usual one and is listed here: 24 steps per environment, 5 learning epochs, 4 mini-batches,
+initial action std 1.0, ELU activations, max grad norm 1.0, clipped value loss, adam, 4096
+environments ("batch 4096" read as the number of environments). `no-history` (tau = 1) and
+`no-downsampling` (raw 7200-point scans) are the paper's ablations, otherwise identical. `cpu` is the
+default: the fastest configuration found that still learns the paper's task on a 2-core CPU.
+"""
+
+from __future__ import annotations
+
+import copy
+
+PAPER: dict = {
+    "preset": "paper",
+    "seed": 0,
+    "device": "cpu",
+    "iterations": 1500,
+    "world": "default",
+    "field": {"amplitude": 0.20, "frequency": 1.8},  # the paper's training field
+    "env": {"num_envs": 4096, "history": 3, "observation": "row_map", "episode_time": 20.0},
+    "num_steps_per_env": 24,
+    "algorithm": {
+        "class_name": "PPO",
+        "clip_param": 0.2,
+        "learning_rate": 1.0e-3,
+        "gamma": 0.99,
+        "lam": 0.95,
+        "schedule": "adaptive",
+        "desired_kl": 0.01,
+        "entropy_coef": 0.005,
+        "value_loss_coef": 1.0,
+        "num_learning_epochs": 5,
+        "num_mini_batches": 4,
+        "max_grad_norm": 1.0,
+        "use_clipped_value_loss": True,
+        "use_mixed_precision": False,
+    },
+    "actor": {"hidden_dims": [512, 256, 128], "activation": "elu", "init_std": 1.0, "min_std": 0.0},
+    "critic": {"hidden_dims": [512, 256, 128], "activation": "elu", "observation": "policy"},
+    "eval": {"interval": 10, "trials": 8, "length": 30.0},  # periodic evaluation on the training field
+    "save_interval": 50,
+    "torch_threads": 2,
+}
+
+
+def _derive(base: dict, **changes) -> dict:
+    out = copy.deepcopy(base)
+    for key, value in changes.items():
+        if isinstance(value, dict):
+            out[key].update(value)
+        else:
+            out[key] = value
+    return out
+
+
+PRESETS: dict[str, dict] = {
+    "paper": PAPER,
+    "no-history": _derive(PAPER, preset="no-history", env={"history": 1}),
+    # the raw observation is 3 x 21 600 numbers: 4096 environments of it do not fit a CPU's rollout
+    # storage comfortably, so on CPU use --num-envs 256 (about 2 GB of storage)
+    "no-downsampling": _derive(PAPER, preset="no-downsampling", env={"observation": "points"}),
+    "cpu": _derive(
+        PAPER,
+        preset="cpu",
+        iterations=300,
+        env={"num_envs": 256},
+        critic={"hidden_dims": [256, 128], "observation": "privileged"},
+        actor={"min_std": 0.05},
+    ),
+}
+
+DEFAULT_PRESET = "cpu"
+
+
+def resolve(preset: str, overrides: dict | None = None) -> dict:
+    """A preset with overrides given as {"dotted.key": value} (e.g. {"env.num_envs": 64})."""
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
+    cfg = copy.deepcopy(PRESETS[preset])
+    for dotted, value in (overrides or {}).items():
+        node = cfg
+        keys = dotted.split(".")
+        for key in keys[:-1]:
+            if key not in node or not isinstance(node[key], dict):
+                raise ValueError(f"unknown config key {dotted!r}")
+            node = node[key]
+        if keys[-1] not in node and keys[0] != "field":
+            raise ValueError(f"unknown config key {dotted!r}")
+        node[keys[-1]] = value
+    return cfg

@@ -1,0 +1,120 @@
+"""Training: presets, a smoke run with checkpoints and resume, atomic saves, safe loading."""
+
+import argparse
+import os
+import subprocess
+import sys
+from pathlib import Path
+from unittest import mock
+
+import pytest
+import torch
+import yaml
+
+from croprl import presets
+from croprl.checkpoint import FORMAT, CheckpointError, load_checkpoint, save_checkpoint
+from croprl.cli import main
+
+TINY = ["--num-envs", "8", "--set", "num_steps_per_env=8", "--set", "eval.interval=2", "--set", "eval.trials=2",
+        "--set", "eval.length=3.0", "--set", "actor.hidden_dims=[32]", "--set", "critic.hidden_dims=[32]"]  # fmt: skip
+
+
+def test_presets_resolve_and_override():
+    paper = presets.resolve("paper")
+    assert paper["algorithm"]["clip_param"] == 0.2 and paper["algorithm"]["learning_rate"] == 1e-3
+    assert paper["algorithm"]["entropy_coef"] == 0.005 and paper["algorithm"]["desired_kl"] == 0.01
+    assert paper["actor"]["hidden_dims"] == [512, 256, 128] == paper["critic"]["hidden_dims"]
+    assert paper["env"]["num_envs"] == 4096 and paper["env"]["history"] == 3
+    assert presets.resolve("no-history")["env"]["history"] == 1
+    assert presets.resolve("no-downsampling")["env"]["observation"] == "points"
+    cpu = presets.resolve("cpu", {"env.num_envs": 64, "field.amplitude": 0.0})
+    assert cpu["env"]["num_envs"] == 64 and cpu["field"]["amplitude"] == 0.0
+    assert cpu["field"]["frequency"] == 1.8  # trains on the paper's field, like the paper
+    with pytest.raises(ValueError, match="unknown config key"):
+        presets.resolve("cpu", {"env.num_env": 3})
+    with pytest.raises(ValueError, match="unknown preset"):
+        presets.resolve("fast")
+
+
+def test_smoke_run_writes_config_checkpoints_and_resumes(tmp_path):
+    assert main(["train", "--iterations", "2", "--runs-dir", str(tmp_path), "--name", "smoke", *TINY]) == 0
+    (run_dir,) = tmp_path.iterdir()
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    assert cfg["env"]["num_envs"] == 8 and cfg["iterations"] == 2 and cfg["preset"] == "cpu"
+    latest = load_checkpoint(run_dir / "checkpoints" / "latest.pt")
+    assert latest["iteration"] == 2 and "actor_state_dict" in latest
+    assert (run_dir / "checkpoints" / "best.pt").is_file() and (run_dir / "policy.pt").is_file()
+    assert any(p.name.startswith("events.out.tfevents") for p in run_dir.iterdir())
+    # resume continues the iteration count with the same config
+    assert main(["train", "--resume", str(run_dir), "--iterations", "4"]) == 0
+    assert load_checkpoint(run_dir / "checkpoints" / "latest.pt")["iteration"] == 4
+    assert yaml.safe_load((run_dir / "config.yaml").read_text())["env"]["num_envs"] == 8
+
+
+def test_interrupted_save_keeps_the_previous_checkpoint(tmp_path):
+    path = tmp_path / "latest.pt"
+    save_checkpoint({"iteration": 1, "w": torch.ones(3)}, path)
+    with mock.patch("torch.save", side_effect=KeyboardInterrupt), pytest.raises(KeyboardInterrupt):
+        save_checkpoint({"iteration": 2, "w": torch.zeros(3)}, path)
+    assert load_checkpoint(path)["iteration"] == 1
+    assert [p.name for p in tmp_path.iterdir()] == ["latest.pt"]  # no temporary file left behind
+
+
+def test_corrupt_or_foreign_checkpoints_are_clear_errors(tmp_path):
+    truncated = tmp_path / "truncated.pt"
+    save_checkpoint({"iteration": 1, "w": torch.ones(1000)}, truncated)
+    truncated.write_bytes(truncated.read_bytes()[:300])
+    with pytest.raises(CheckpointError, match="not a readable croprl checkpoint"):
+        load_checkpoint(truncated)
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"state_dict": {}}, foreign)
+    with pytest.raises(CheckpointError, match=FORMAT):
+        load_checkpoint(foreign)
+
+    pickled = tmp_path / "pickled.pt"  # an arbitrary pickled object: refused, never built
+    torch.save({"format": FORMAT, "x": argparse.Namespace(command="anything")}, pickled)
+    with pytest.raises(CheckpointError):
+        load_checkpoint(pickled)
+    with pytest.raises(CheckpointError, match="does not exist"):
+        load_checkpoint(tmp_path / "missing.pt")
+
+
+def test_resume_of_a_non_run_is_a_clear_error(tmp_path, capsys):
+    assert main(["train", "--resume", str(tmp_path)]) == 2
+    assert "config.yaml" in capsys.readouterr().err
+
+
+def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
+    """torchrun --nproc_per_node=2 on CPU: gloo all-reduces keep parameters identical, rank 0 writes."""
+    script = tmp_path / "check.py"
+    script.write_text(
+        "import os, sys, torch\n"
+        "from croprl.train import Trainer, _init_distributed\n"
+        "from croprl import presets\n"
+        "rank, world = int(os.environ['RANK']), int(os.environ['WORLD_SIZE'])\n"
+        "cfg = presets.resolve('cpu', {'env.num_envs': 8, 'num_steps_per_env': 8, 'eval.interval': 100,\n"
+        "    'actor.hidden_dims': [32], 'critic.hidden_dims': [32], 'torch_threads': 1})\n"
+        "_init_distributed(cfg, rank, world)\n"
+        "from pathlib import Path\n"
+        "trainer = Trainer(cfg, Path(sys.argv[1]) if rank == 0 else None, rank, world)\n"
+        "trainer.learn(2)\n"
+        "flat = torch.cat([p.detach().flatten() for p in trainer.alg.get_policy().parameters()])\n"
+        "gathered = [torch.zeros_like(flat) for _ in range(world)]\n"
+        "torch.distributed.all_gather(gathered, flat)\n"
+        "assert all(torch.equal(gathered[0], g) for g in gathered), 'ranks diverged'\n"
+        "trainer.save('latest')\n"
+        "torch.distributed.destroy_process_group()\n"
+        "print('rank', rank, 'ok')\n"
+    )
+    out_dir = tmp_path / "run"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    result = subprocess.run(
+        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517", str(script),
+         str(out_dir)],
+        capture_output=True, text=True, timeout=300, env=env,
+    )  # fmt: skip
+    assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
+    assert "rank 0 ok" in result.stdout and "rank 1 ok" in result.stdout
+    names = sorted(p.name for p in Path(out_dir).iterdir())
+    assert names[0] == "checkpoints" and len(names) == 2 and names[1].startswith("events.out")  # one writer
+    assert sorted(p.name for p in (out_dir / "checkpoints").iterdir()) == ["best.pt", "latest.pt"]
