@@ -18,7 +18,6 @@ import copy
 import os
 import sys
 import time
-from dataclasses import replace
 from pathlib import Path
 
 import torch
