@@ -56,8 +56,3 @@ def test_bench_prints_json_with_the_documented_keys(capsys):
     assert set(result) >= {"env_steps_per_s", "embree_scans_per_s", "ratio", "peak_memory_mb"}
     assert result["env_steps_per_s"]["8"] > 0 and result["embree_scans_per_s"] > 0
     torch.set_num_threads(2)
-
-
-def test_train_says_not_yet(capsys):
-    assert main(["train"]) == 0
-    assert "not yet" in capsys.readouterr().out

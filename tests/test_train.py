@@ -15,8 +15,26 @@ from croprl import presets
 from croprl.checkpoint import FORMAT, CheckpointError, load_checkpoint, save_checkpoint
 from croprl.cli import main
 
-TINY = ["--num-envs", "8", "--set", "num_steps_per_env=8", "--set", "eval.interval=2", "--set", "eval.trials=2",
-        "--set", "eval.length=3.0", "--set", "actor.hidden_dims=[32]", "--set", "critic.hidden_dims=[32]"]  # fmt: skip
+TINY = [
+    "--num-envs",
+    "8",
+    "--set",
+    "num_steps_per_env=8",
+    "--set",
+    "eval.interval=2",
+    "--set",
+    "eval.trials=2",
+    "--set",
+    "eval.length=3.0",
+    "--set",
+    "actor.hidden_dims=[32]",
+    "--set",
+    "critic.hidden_dims=[32]",
+    "--set",
+    "final_eval.trials=2",
+    "--set",
+    "final_eval.length=3.0",
+]
 
 
 def test_presets_resolve_and_override():
@@ -45,6 +63,13 @@ def test_smoke_run_writes_config_checkpoints_and_resumes(tmp_path):
     assert latest["iteration"] == 2 and "actor_state_dict" in latest
     assert (run_dir / "checkpoints" / "best.pt").is_file() and (run_dir / "policy.pt").is_file()
     assert any(p.name.startswith("events.out.tfevents") for p in run_dir.iterdir())
+    final = yaml.safe_load((run_dir / "final_eval.yaml").read_text())
+    assert set(final) == {
+        "straight/sampled",
+        "straight/deterministic",
+        "training field/sampled",
+        "training field/deterministic",
+    }
     # resume continues the iteration count with the same config
     assert main(["train", "--resume", str(run_dir), "--iterations", "4"]) == 0
     assert load_checkpoint(run_dir / "checkpoints" / "latest.pt")["iteration"] == 4
@@ -109,10 +134,20 @@ def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
     out_dir = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
     result = subprocess.run(
-        [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node=2", "--master_port=29517", str(script),
-         str(out_dir)],
-        capture_output=True, text=True, timeout=300, env=env,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "torch.distributed.run",
+            "--nproc_per_node=2",
+            "--master_port=29517",
+            str(script),
+            str(out_dir),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env=env,
+    )
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
     assert "rank 0 ok" in result.stdout and "rank 1 ok" in result.stdout
     names = sorted(p.name for p in Path(out_dir).iterdir())

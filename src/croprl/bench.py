@@ -9,6 +9,7 @@ The peer is Intel Embree (embreex, 2 threads) casting the same 7200 rays per sca
 against the same fields tiled into one scene: each environment's stalks (32-sided prisms with caps),
 leaves and ground inside the region its row map can see (the same exact culling croprl's step uses,
 see `croprl.lidar`), so both produce what the row map needs. ratio = env steps/s at 1024 / Embree scans/s.
+Both timings are the best of 3 repetitions in the same run.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from croprl import field as F
 from croprl.env import CropRowEnv
 from croprl.lidar import cull_box, sensor_poses
 
+REPEATS = 3  # timings are the best of this many repetitions
 BENCH_FIELDS = (F.FieldConfig(amplitude=0.0), F.FieldConfig(frequency=2.6, amplitude=0.20))
 
 
@@ -47,13 +49,14 @@ def time_env(num_envs: int, steps: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     for _ in range(3):  # warm-up (compiled kernels are cached on disk)
         env.step(row_following_actions(env, g))
-    resets = 0
-    start = time.perf_counter()
-    for _ in range(steps):
-        _, _, dones, _ = env.step(row_following_actions(env, g))
-        resets += int(dones.sum())
-    elapsed = time.perf_counter() - start
-    return num_envs * steps / elapsed, resets / (num_envs * steps), env
+    resets, best = 0, float("inf")
+    for _ in range(REPEATS):  # best of several: this machine is shared and noisy
+        start = time.perf_counter()
+        for _ in range(steps):
+            _, _, dones, _ = env.step(row_following_actions(env, g))
+            resets += int(dones.sum())
+        best = min(best, time.perf_counter() - start)
+    return num_envs * steps / best, resets / (num_envs * steps * REPEATS), env
 
 
 def embree_scan_rate(env: CropRowEnv, sides: int = 32, tile: float = 50.0) -> dict:
@@ -100,9 +103,11 @@ def embree_scan_rate(env: CropRowEnv, sides: int = 32, tile: float = 50.0) -> di
     origins, directions = np.concatenate(origins), np.concatenate(directions)
     scene.ranges(origins[:72000], directions[:72000])  # warm-up
     build = time.perf_counter() - build
-    start = time.perf_counter()
-    scene.ranges(origins, directions, threads=2)
-    elapsed = time.perf_counter() - start
+    elapsed = float("inf")
+    for _ in range(REPEATS):  # best of several, as for the env
+        start = time.perf_counter()
+        scene.ranges(origins, directions, threads=2)
+        elapsed = min(elapsed, time.perf_counter() - start)
     return {"scans_per_s": env.num_envs / elapsed, "triangles": scene.num_triangles, "build_s": build}
 
 
@@ -123,7 +128,7 @@ def run(sizes=(256, 1024, 4096), as_json: bool = False, steps: int | None = None
     result = {"env_steps_per_s": {}, "reset_fraction": {}, "peak_rss_mb": {}}
     env_peer = None
     for n in sizes:
-        n_steps = steps or max(10, 30_000 // n)
+        n_steps = steps or max(5, 10_000 // n)
         rate, reset_fraction, env = time_env(n, n_steps)
         result["env_steps_per_s"][str(n)] = round(rate, 1)
         result["reset_fraction"][str(n)] = round(reset_fraction, 4)

@@ -44,8 +44,9 @@ def load_checkpoint(path: str | Path, map_location: str | torch.device = "cpu") 
     try:
         payload = torch.load(path, map_location=map_location, weights_only=True)
     except Exception as error:  # corrupt, truncated, or pickles objects we refuse to build
-        raise CheckpointError(f"{path} is not a readable croprl checkpoint ({type(error).__name__}: "
-                              f"{str(error).splitlines()[0][:200]})") from error  # fmt: skip
+        raise CheckpointError(
+            f"{path} is not a readable croprl checkpoint ({type(error).__name__}: {str(error).splitlines()[0][:200]})"
+        ) from error
     if not isinstance(payload, dict) or payload.get("format") != FORMAT:
         raise CheckpointError(f"{path} is not a croprl checkpoint (no '{FORMAT}' marker)")
     return payload

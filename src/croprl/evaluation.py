@@ -39,9 +39,18 @@ def evaluate(
         raise ValueError(f"evaluation row length must be > 0, got {length}")
     field = replace(field or world.field, row_length=float(length), seed=None)
     env = CropRowEnv(
-        EnvConfig(num_envs=trials, world=world, fields=(field,), history=history, observation=observation,
-                  mode="eval", expose_points=False, seed=seed, device=device)
-    )  # fmt: skip
+        EnvConfig(
+            num_envs=trials,
+            world=world,
+            fields=(field,),
+            history=history,
+            observation=observation,
+            mode="eval",
+            expose_points=False,
+            seed=seed,
+            device=device,
+        )
+    )
     obs = env.get_observations()
     sum_sq = torch.zeros(trials, dtype=torch.float64)
     max_dev = torch.zeros(trials, dtype=torch.float64)
@@ -81,8 +90,26 @@ def summarize(trial: dict) -> dict:
 
 def _t95(n: int) -> float:
     """Two-sided 95 % Student-t quantile for n - 1 degrees of freedom."""
-    table = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228,
-             11: 2.201, 12: 2.179, 13: 2.160, 14: 2.145, 15: 2.131, 20: 2.086, 30: 2.042, 60: 2.000}  # fmt: skip
+    table = {
+        1: 12.706,
+        2: 4.303,
+        3: 3.182,
+        4: 2.776,
+        5: 2.571,
+        6: 2.447,
+        7: 2.365,
+        8: 2.306,
+        9: 2.262,
+        10: 2.228,
+        11: 2.201,
+        12: 2.179,
+        13: 2.160,
+        14: 2.145,
+        15: 2.131,
+        20: 2.086,
+        30: 2.042,
+        60: 2.000,
+    }
     dof = n - 1
     if dof in table:
         return table[dof]

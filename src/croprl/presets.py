@@ -40,7 +40,9 @@ PAPER: dict = {
     "actor": {"hidden_dims": [512, 256, 128], "activation": "elu", "init_std": 1.0, "min_std": 0.0},
     "critic": {"hidden_dims": [512, 256, 128], "activation": "elu", "observation": "policy"},
     "eval": {"interval": 10, "trials": 8, "length": 30.0},  # periodic evaluation on the training field
+    "final_eval": {"trials": 15, "length": 100.0},  # after training: SPEC.md's protocol, straight and training field
     "save_interval": 50,
+    "snapshot_interval": 0,  # > 0: keep the actor every this many iterations (time-to-quality measurements)
     "torch_threads": 2,
 }
 
@@ -61,13 +63,17 @@ PRESETS: dict[str, dict] = {
     # the raw observation is 3 x 21 600 numbers: 4096 environments of it do not fit a CPU's rollout
     # storage comfortably, so on CPU use --num-envs 256 (about 2 GB of storage)
     "no-downsampling": _derive(PAPER, preset="no-downsampling", env={"observation": "points"}),
+    # cpu: 256 environments; an actor half the paper's width (the PPO update, not the simulator, bounds
+    # CPU training); a lower initial action std (0.6: sampled actions drive well sooner); a floor on
+    # the std (0.05); an asymmetric critic on the 10 privileged numbers. The actor still sees only
+    # row maps. Measured in docs/training.md.
     "cpu": _derive(
         PAPER,
         preset="cpu",
-        iterations=300,
+        iterations=80,
         env={"num_envs": 256},
+        actor={"hidden_dims": [256, 128], "init_std": 0.6, "min_std": 0.05},
         critic={"hidden_dims": [256, 128], "observation": "privileged"},
-        actor={"min_std": 0.05},
     ),
 }
 

@@ -18,6 +18,7 @@ import copy
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import torch
@@ -56,7 +57,7 @@ def rsl_rl_config(cfg: dict) -> dict:
             "class_name": "MLPModel",
             "hidden_dims": list(critic["hidden_dims"]),
             "activation": critic["activation"],
-        },  # fmt: skip
+        },
         "multi_gpu": None,
     }
 
@@ -64,10 +65,16 @@ def rsl_rl_config(cfg: dict) -> dict:
 def make_env(cfg: dict, rank: int = 0) -> CropRowEnv:
     env = cfg["env"]
     return CropRowEnv(
-        EnvConfig(num_envs=env["num_envs"], world=world_of(cfg), history=env["history"],
-                  observation=env["observation"], episode_time=env["episode_time"],
-                  seed=cfg["seed"] * 1000 + rank, device=cfg["device"])
-    )  # fmt: skip
+        EnvConfig(
+            num_envs=env["num_envs"],
+            world=world_of(cfg),
+            history=env["history"],
+            observation=env["observation"],
+            episode_time=env["episode_time"],
+            seed=cfg["seed"] * 1000 + rank,
+            device=cfg["device"],
+        )
+    )
 
 
 class PolicyController:
@@ -98,6 +105,7 @@ class Trainer:
         self.alg: PPO = PPO.construct_algorithm(self.env.get_observations(), self.env, train_cfg, cfg["device"])
         self.iteration = 0
         self.best_score = -float("inf")
+        self.launch_time = time.time()
         self.writer = None
         if rank == 0 and run_dir is not None:
             from torch.utils.tensorboard import SummaryWriter
@@ -107,8 +115,7 @@ class Trainer:
     # -- checkpoints --------------------------------------------------------------------------
 
     def state(self) -> dict:
-        return {**self.alg.save(), "iteration": self.iteration, "best_score": self.best_score,
-                "config": self.cfg}  # fmt: skip
+        return {**self.alg.save(), "iteration": self.iteration, "best_score": self.best_score, "config": self.cfg}
 
     def save(self, name: str) -> None:
         if self.rank == 0 and self.run_dir is not None:
@@ -131,9 +138,16 @@ class Trainer:
         results = {}
         for mode in ("deterministic", "sampled"):
             controller = PolicyController(actor, sampled=mode == "sampled", seed=self.iteration)
-            out = evaluate(controller, world_of(self.cfg), trials=e["trials"], length=e["length"], seed=12345,
-                           history=self.cfg["env"]["history"], observation=self.cfg["env"]["observation"],
-                           device=self.cfg["device"])  # fmt: skip
+            out = evaluate(
+                controller,
+                world_of(self.cfg),
+                trials=e["trials"],
+                length=e["length"],
+                seed=12345,
+                history=self.cfg["env"]["history"],
+                observation=self.cfg["env"]["observation"],
+                device=self.cfg["device"],
+            )
             results[mode] = out["summary"]
         return results
 
@@ -192,6 +206,18 @@ class Trainer:
             self._report(stats, evaluation, start_it, until, launch)
             if self.iteration % cfg["save_interval"] == 0 or self.iteration == until or evaluation is not None:
                 self.save("latest")
+            snapshot = cfg.get("snapshot_interval", 0)
+            if snapshot and self.iteration % snapshot == 0 and self.rank == 0 and self.run_dir is not None:
+                # the actor alone, stamped with the wall time since launch: for time-to-quality measurements
+                save_checkpoint(
+                    {
+                        "actor_state_dict": alg.get_policy().state_dict(),
+                        "config": cfg,
+                        "iteration": self.iteration,
+                        "wall_s": time.time() - self.launch_time,
+                    },
+                    self.run_dir / "snapshots" / f"iter_{self.iteration:05d}.pt",
+                )
 
     def _report(self, stats: dict, evaluation, start_it: int, until: int, launch: float) -> None:
         if self.rank != 0:
@@ -204,20 +230,30 @@ class Trainer:
             self.writer.flush()
         done = self.iteration - start_it
         eta = (time.time() - launch) / max(done, 1) * (until - self.iteration)
-        line = (f"it {self.iteration:4d}/{until} | {stats['train/steps_per_s']:6.0f} steps/s | "
-                f"return {stats['train/mean_return']:6.2f} | "
-                f"dist {stats.get('train/distance', float('nan')):5.2f} m | "
-                f"coll {100 * stats.get('train/collisions', float('nan')):3.0f} % | "
-                f"std {stats['policy/action_std']:.2f}")  # fmt: skip
+        line = (
+            f"it {self.iteration:4d}/{until} | {stats['train/steps_per_s']:6.0f} steps/s | "
+            f"return {stats['train/mean_return']:6.2f} | "
+            f"dist {stats.get('train/distance', float('nan')):5.2f} m | "
+            f"coll {100 * stats.get('train/collisions', float('nan')):3.0f} % | "
+            f"std {stats['policy/action_std']:.2f}"
+        )
         if evaluation is not None:
-            line += (f" | eval {self.cfg['eval']['length']:.0f} m: det {stats['eval/deterministic_distance']:5.1f}"
-                     f" smp {stats['eval/sampled_distance']:5.1f}")  # fmt: skip
+            line += (
+                f" | eval {self.cfg['eval']['length']:.0f} m: det {stats['eval/deterministic_distance']:5.1f}"
+                f" smp {stats['eval/sampled_distance']:5.1f}"
+            )
         print(line + f" | ETA {int(eta // 60)}m{int(eta % 60):02d}s", flush=True)
 
     def finish(self) -> None:
         if self.rank == 0 and self.run_dir is not None:
-            save_checkpoint({"actor_state_dict": self.alg.get_policy().state_dict(), "config": self.cfg,
-                             "iteration": self.iteration}, self.run_dir / "policy.pt")  # fmt: skip
+            save_checkpoint(
+                {
+                    "actor_state_dict": self.alg.get_policy().state_dict(),
+                    "config": self.cfg,
+                    "iteration": self.iteration,
+                },
+                self.run_dir / "policy.pt",
+            )
             if self.writer is not None:
                 self.writer.close()
 
@@ -239,15 +275,26 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--frequency", type=float, help="rad/m, training field frequency")
     parser.add_argument("--name", help="run name (default: the preset's)")
     parser.add_argument("--runs-dir", default="runs")
-    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                        help="override any config value, e.g. --set algorithm.entropy_coef=0.01")  # fmt: skip
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override any config value, e.g. --set algorithm.entropy_coef=0.01",
+    )
 
 
 def config_from_args(args) -> dict:
     overrides = {}
-    for flag, key in (("num_envs", "env.num_envs"), ("iterations", "iterations"), ("seed", "seed"),
-                      ("device", "device"), ("world", "world"), ("amplitude", "field.amplitude"),
-                      ("frequency", "field.frequency")):  # fmt: skip
+    for flag, key in (
+        ("num_envs", "env.num_envs"),
+        ("iterations", "iterations"),
+        ("seed", "seed"),
+        ("device", "device"),
+        ("world", "world"),
+        ("amplitude", "field.amplitude"),
+        ("frequency", "field.frequency"),
+    ):
         value = getattr(args, flag)
         if value is not None:
             overrides[key] = value
@@ -279,8 +326,11 @@ def run(args) -> Path | None:
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
-        print(f"croprl train: preset {cfg['preset']}, {cfg['world']} world, {cfg['env']['num_envs']} envs "
-              f"x {world_size} process(es), {cfg['iterations']} iterations -> {run_dir}", flush=True)  # fmt: skip
+        print(
+            f"croprl train: preset {cfg['preset']}, {cfg['world']} world, {cfg['env']['num_envs']} envs "
+            f"x {world_size} process(es), {cfg['iterations']} iterations -> {run_dir}",
+            flush=True,
+        )
     trainer = Trainer(cfg, run_dir if rank == 0 else None, rank, world_size)
     if args.resume:
         trainer.load(run_dir / "checkpoints" / "latest.pt")
@@ -289,7 +339,48 @@ def run(args) -> Path | None:
     trainer.finish()
     if world_size > 1:
         torch.distributed.destroy_process_group()
+    if rank == 0 and cfg.get("final_eval", {}).get("trials", 0) > 0:
+        final_report(trainer, run_dir)
     return run_dir if rank == 0 else None
+
+
+def final_report(trainer: Trainer, run_dir: Path) -> dict:
+    """How the best checkpoint drives: SPEC.md's protocol on the straight and the training field."""
+    cfg = trainer.cfg
+    best = run_dir / "checkpoints" / "best.pt"
+    if best.is_file():
+        trainer.alg.get_policy().load_state_dict(load_checkpoint(best, cfg["device"])["actor_state_dict"])
+    actor = trainer.alg.get_policy()
+    actor.eval()
+    world = world_of(cfg)
+    e = cfg["final_eval"]
+    fields = {"straight": replace(world.field, amplitude=0.0), "training field": world.field}
+    rows, report = [], {}
+    print(f"\nhow it drives ({world.name} world, {e['trials']} trials x {e['length']:.0f} m, best checkpoint):")
+    print(f"  {'field':16s} {'actions':13s} {'success':>8s} {'distance (m)':>16s} {'RMS lateral (m)':>16s}")
+    for name, field in fields.items():
+        for mode in ("sampled", "deterministic"):
+            out = evaluate(
+                PolicyController(actor, sampled=mode == "sampled", seed=1),
+                world,
+                field,
+                trials=e["trials"],
+                length=e["length"],
+                seed=2024,
+                history=cfg["env"]["history"],
+                observation=cfg["env"]["observation"],
+                device=cfg["device"],
+            )
+            s = out["summary"]
+            report[f"{name}/{mode}"] = s
+            rows.append((name, mode, s))
+            print(
+                f"  {name:16s} {mode:13s} {s['success']['mean'] * e['trials']:4.0f}/{e['trials']:<3d} "
+                f"{s['distance']['mean']:7.2f} ± {s['distance']['std']:5.2f} {s['rms_lateral']['mean']:16.3f}"
+            )
+    (run_dir / "final_eval.yaml").write_text(yaml.safe_dump(report, sort_keys=False))
+    print(f"  (written to {run_dir / 'final_eval.yaml'})")
+    return report
 
 
 def _init_distributed(cfg: dict, rank: int, world_size: int) -> None:
@@ -303,8 +394,9 @@ def _init_distributed(cfg: dict, rank: int, world_size: int) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="croprl train", description=__doc__,
-                                     formatter_class=argparse.RawDescriptionHelpFormatter)  # fmt: skip
+    parser = argparse.ArgumentParser(
+        prog="croprl train", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     add_arguments(parser)
     args = parser.parse_args(argv)
     try:
