@@ -355,7 +355,7 @@ def final_report(trainer: Trainer, run_dir: Path) -> dict:
     world = world_of(cfg)
     e = cfg["final_eval"]
     fields = {"straight": replace(world.field, amplitude=0.0), "training field": world.field}
-    rows, report = [], {}
+    report = {}
     print(f"\nhow it drives ({world.name} world, {e['trials']} trials x {e['length']:.0f} m, best checkpoint):")
     print(f"  {'field':16s} {'actions':13s} {'success':>8s} {'distance (m)':>16s} {'RMS lateral (m)':>16s}")
     for name, field in fields.items():
@@ -373,7 +373,6 @@ def final_report(trainer: Trainer, run_dir: Path) -> dict:
             )
             s = out["summary"]
             report[f"{name}/{mode}"] = s
-            rows.append((name, mode, s))
             print(
                 f"  {name:16s} {mode:13s} {s['success']['mean'] * e['trials']:4.0f}/{e['trials']:<3d} "
                 f"{s['distance']['mean']:7.2f} ± {s['distance']['std']:5.2f} {s['rms_lateral']['mean']:16.3f}"
