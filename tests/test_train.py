@@ -2,6 +2,7 @@
 
 import argparse
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -109,6 +110,13 @@ def test_resume_of_a_non_run_is_a_clear_error(tmp_path, capsys):
     assert "config.yaml" in capsys.readouterr().err
 
 
+def free_port() -> int:
+    """A loopback port nothing listens on now (a fixed one can still be held by an earlier run)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
     """torchrun --nproc_per_node=2 on CPU: gloo all-reduces keep parameters identical, rank 0 writes."""
     script = tmp_path / "check.py"
@@ -129,7 +137,7 @@ def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
         "assert all(torch.equal(gathered[0], g) for g in gathered), 'ranks diverged'\n"
         "trainer.save('latest')\n"
         "torch.distributed.destroy_process_group()\n"
-        "print('rank', rank, 'ok')\n"
+        "open(sys.argv[2] + f'/rank{rank}.ok', 'w').close()  # stdout of two ranks interleaves\n"
     )
     out_dir = tmp_path / "run"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
@@ -139,9 +147,10 @@ def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
             "-m",
             "torch.distributed.run",
             "--nproc_per_node=2",
-            "--master_port=29517",
+            f"--master_port={free_port()}",
             str(script),
             str(out_dir),
+            str(tmp_path),
         ],
         capture_output=True,
         text=True,
@@ -149,7 +158,7 @@ def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
         env=env,
     )
     assert result.returncode == 0, result.stdout[-2000:] + result.stderr[-3000:]
-    assert "rank 0 ok" in result.stdout and "rank 1 ok" in result.stdout
+    assert (tmp_path / "rank0.ok").exists() and (tmp_path / "rank1.ok").exists()
     names = sorted(p.name for p in Path(out_dir).iterdir())
     assert names[0] == "checkpoints" and len(names) == 2 and names[1].startswith("events.out")  # one writer
     assert sorted(p.name for p in (out_dir / "checkpoints").iterdir()) == ["best.pt", "latest.pt"]
