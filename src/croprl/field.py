@@ -16,9 +16,8 @@ tensor `seeds` (envs): every environment has its own field.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from croprl._jit import njit
@@ -166,10 +165,6 @@ def validate_field_config(cfg: FieldConfig) -> None:
         raise ValueError(f"FieldConfig.leaves_per_plant must be a whole number >= 0, got {cfg.leaves_per_plant!r}")
     if int(cfg.rows_per_side) != cfg.rows_per_side or cfg.rows_per_side < 1:
         raise ValueError(f"FieldConfig.rows_per_side must be a whole number >= 1, got {cfg.rows_per_side!r}")
-
-
-def field_config_dict(cfg: FieldConfig) -> dict:
-    return {f.name: getattr(cfg, f.name) for f in fields(cfg)}
 
 
 def sample_params(cfgs: list[FieldConfig], env_ids: torch.Tensor, generator: torch.Generator) -> torch.Tensor:
@@ -330,11 +325,6 @@ def leaf_corners(leaves: dict) -> torch.Tensor:
         (leaves["x1"], leaves["y1"], z_tip),
     ]
     return torch.stack([torch.stack(c, dim=-1) for c in corners], dim=-2)
-
-
-def rows_of(params_row: torch.Tensor | np.ndarray) -> range:
-    n = int(params_row[ROWS_PER_SIDE])
-    return range(-n, n)
 
 
 def plants_in_box(params: torch.Tensor, seeds: torch.Tensor, x_lo: float, x_hi: float) -> dict:

@@ -9,8 +9,6 @@ functions (int64 arithmetic masked to 32 bits) for the batched and CUDA paths.
 
 from __future__ import annotations
 
-import numpy as np
-
 from croprl._jit import njit
 
 MASK32 = 0xFFFFFFFF
@@ -57,10 +55,3 @@ def torch_combine(key, value):
 def torch_uniform(key, stream: int):
     """Vectorized `uniform` on int64 tensors; returns float64."""
     return (torch_combine(key, stream) >> 8).double() * INV_2_24
-
-
-def numpy_uniform(key: np.ndarray, stream: int) -> np.ndarray:
-    """Vectorized `uniform` on int64 arrays (for tests and tools without Numba)."""
-    key = np.asarray(key, dtype=np.int64)
-    with np.errstate(over="ignore"):
-        return (torch_combine(key, np.int64(stream)) >> 8).astype(np.float64) * INV_2_24

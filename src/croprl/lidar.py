@@ -258,28 +258,14 @@ def _gauss(key):
 
 
 @njit
-def _cast_one(
-    e,
-    params,
-    seeds,
-    poses,
-    box,
-    limit,
-    limit_max,
-    tan_el,
-    cos_el,
-    sin_el,
-    cos_az,
-    sin_az,
-    lidar_scalars,
-    noise_keys,
-    points_out,
-    map_out,
-    map_constants,
-    map_levels,
-    want_points,
-    want_map,
-):
+def _cast_one(e, params, seeds, poses, box, limits, rays, lidar_scalars, noise_keys, outputs, map_spec):
+    """Scan of environment e. limits = (hit limit per column and ring, its max per ring); rays = the
+    (tan, cos, sin) of the rings' elevations and (cos, sin) of the columns' azimuths; outputs = (points,
+    row maps); map_spec = (row-map float32 constants, levels, want points, want row map)."""
+    limit, limit_max = limits
+    tan_el, cos_el, sin_el, cos_az, sin_az = rays
+    points_out, map_out = outputs
+    map_constants, map_levels, want_points, want_map = map_spec
     mount_z, _max_range, min_range, noise_std, dropout = (
         lidar_scalars[0],
         lidar_scalars[1],
@@ -393,50 +379,9 @@ def _cast_one(
 
 
 @njit(parallel=True)
-def _cast_kernel(
-    params,
-    seeds,
-    poses,
-    box,
-    limit,
-    limit_max,
-    tan_el,
-    cos_el,
-    sin_el,
-    cos_az,
-    sin_az,
-    lidar_scalars,
-    noise_keys,
-    points_out,
-    map_out,
-    map_constants,
-    map_levels,
-    want_points,
-    want_map,
-):
+def _cast_kernel(params, seeds, poses, box, limits, rays, lidar_scalars, noise_keys, outputs, map_spec):
     for e in prange(params.shape[0]):
-        _cast_one(
-            e,
-            params,
-            seeds,
-            poses,
-            box,
-            limit,
-            limit_max,
-            tan_el,
-            cos_el,
-            sin_el,
-            cos_az,
-            sin_az,
-            lidar_scalars,
-            noise_keys,
-            points_out,
-            map_out,
-            map_constants,
-            map_levels,
-            want_points,
-            want_map,
-        )
+        _cast_one(e, params, seeds, poses, box, limits, rays, lidar_scalars, noise_keys, outputs, map_spec)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -457,7 +402,8 @@ class Lidar:
         self._scalars = np.array(
             [cfg.mount_height, cfg.max_range, cfg.min_range, cfg.range_noise_std, cfg.dropout_prob], dtype=np.float64
         )
-        self._limits: dict[tuple, np.ndarray] = {}
+        self._rays = (self._tan_el, self._cos_el, self._sin_el, self._cos_az, self._sin_az)
+        self._limits: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
         self.ring = torch.as_tensor(cfg.ring_of_points().astype(np.int64), device=self.device)
 
     def update(
@@ -493,29 +439,20 @@ class Lidar:
             poses.cpu().numpy(),
             box,
             self._hit_limit(box),
-            self._hit_limit(box).max(axis=0),
-            self._tan_el,
-            self._cos_el,
-            self._sin_el,
-            self._cos_az,
-            self._sin_az,
+            self._rays,
             self._scalars,
             noise_keys.cpu().numpy(),
-            points_out,
-            map_out,
-            constants,
-            levels,
-            points,
-            row_map is not None,
+            (points_out, map_out),
+            (constants, levels, points, row_map is not None),
         )
         pts = torch.from_numpy(points_out).to(self.device) if points else None
         maps = torch.from_numpy(map_out).to(self.device) if row_map is not None else None
         return pts, maps
 
-    def _hit_limit(self, box: np.ndarray) -> np.ndarray:
+    def _hit_limit(self, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Horizontal distance (columns, channels) beyond which a hit is no return: the exit of
-        the ray from `box`, or max range. A caster's depth buffer starts at this, so geometry past
-        it is rejected at once."""
+        the ray from `box`, or max range; and its maximum per channel. A caster's depth buffer starts
+        at this, so geometry past it is rejected at once."""
         key = tuple(box)
         if key not in self._limits:
             with np.errstate(divide="ignore"):
@@ -526,7 +463,8 @@ class Lidar:
                     self._sin_az > 0, box[3] / self._sin_az, np.where(self._sin_az < 0, box[2] / self._sin_az, np.inf)
                 )
             exit_t = np.minimum(tx, ty)
-            self._limits[key] = np.minimum(exit_t[:, None], self.cfg.max_range * self._cos_el[None, :])
+            limit = np.minimum(exit_t[:, None], self.cfg.max_range * self._cos_el[None, :])
+            self._limits[key] = (limit, limit.max(axis=0))
         return self._limits[key]
 
     # -- dense PyTorch path ------------------------------------------------------------------
