@@ -1,8 +1,9 @@
 """Evaluation by SPEC.md's protocol: each trial on its own field, from x = 0 to the end of its row.
 
-`evaluate` drives any controller (a function from the observation TensorDict to actions) through an
-evaluation-mode `CropRowEnv` and returns per-trial figures and their summary: success rate, distance
-along the row (the primary figure), path length, simulated time, RMS and max lateral deviation.
+`evaluate_fields` drives any controller (`croprl.controllers.Controller`, learned or classical) through
+one evaluation-mode `CropRowEnv` holding every trial of every field, and returns per-trial figures and
+their summary: success rate, distance along the row (the primary figure), path length, simulated
+time, RMS and max lateral deviation. `evaluate` is the one-field case.
 """
 
 from __future__ import annotations
@@ -15,14 +16,13 @@ import numpy as np
 import torch
 
 from croprl import field as F
+from croprl.controllers import Observation
 from croprl.env import CropRowEnv, EnvConfig
 from croprl.world import WorldConfig
 
-Controller = Callable[[object], torch.Tensor]
-
 
 def evaluate(
-    controller: Controller,
+    controller,
     world: WorldConfig,
     field: F.FieldConfig | None = None,
     trials: int = 15,
@@ -31,42 +31,85 @@ def evaluate(
     history: int = 3,
     observation: str = "row_map",
     device: str = "cpu",
+    record: bool = False,
 ) -> dict:
     """Run `trials` evaluation episodes on rows of `length` m of `field` (default: the world's)."""
+    out = evaluate_fields(
+        controller, world, {"field": field or world.field}, trials, length, seed, history, observation, device, record
+    )
+    return out["field"]
+
+
+def evaluate_fields(
+    controller,
+    world: WorldConfig,
+    fields: dict[str, F.FieldConfig],
+    trials: int = 15,
+    length: float = 100.0,
+    seed: int = 0,
+    history: int = 3,
+    observation: str = "row_map",
+    device: str = "cpu",
+    record: bool = False,
+    progress: Callable[[float, int], None] | None = None,
+) -> dict[str, dict]:
+    """All trials of all fields in one batched rollout; {field name: {"trials", "summary"}}.
+
+    Trial t of field k runs in environment t * len(fields) + k, each on its own field seed and
+    start drawn from `seed`: the same `seed` gives every controller the same fields and starts.
+    `controller` is a `croprl.controllers.Controller`, or any callable from the observation
+    TensorDict to actions. With `record`, each result also holds the poses driven ("poses",
+    (steps, trials, 3), NaN once a trial has ended). `progress(fraction, running)` is called now
+    and then with the fraction of the time cap simulated and the number of trials still running."""
+    if not fields:
+        raise ValueError("evaluation needs at least one field, got an empty field list")
     if trials < 1:
         raise ValueError(f"evaluation needs at least one trial, got {trials}")
     if not length > 0:
         raise ValueError(f"evaluation row length must be > 0, got {length}")
-    field = replace(field or world.field, row_length=float(length), seed=None)
+    names = list(fields)
+    configs = tuple(replace(fields[name], row_length=float(length), seed=None) for name in names)
+    needs_points = bool(getattr(controller, "needs_points", False))
     env = CropRowEnv(
         EnvConfig(
-            num_envs=trials,
+            num_envs=trials * len(names),
             world=world,
-            fields=(field,),
+            fields=configs,
             history=history,
             observation=observation,
             mode="eval",
-            expose_points=False,
+            expose_points=needs_points,
             seed=seed,
             device=device,
         )
     )
+    n = env.num_envs
+    if hasattr(controller, "reset"):
+        controller.reset(n, env.device)
     obs = env.get_observations()
-    sum_sq = torch.zeros(trials, dtype=torch.float64)
-    max_dev = torch.zeros(trials, dtype=torch.float64)
-    samples = torch.zeros(trials, dtype=torch.float64)
+    sum_sq = torch.zeros(n, dtype=torch.float64)
+    max_dev = torch.zeros(n, dtype=torch.float64)
+    samples = torch.zeros(n, dtype=torch.float64)
+    poses = [env.pose.cpu().clone()] if record else None
+    cap, step, report_every = int(env.time_cap.max()), 0, max(1, int(env.time_cap.max()) // 20)
     while not bool(env.finished.all()):
         active = (~env.finished).cpu()
         with torch.inference_mode():
-            actions = controller(obs)
+            actions = controller(_observation(env, obs) if hasattr(controller, "reset") else obs)
         obs, _, _, _ = env.step(actions)
-        x, y = env.pose[:, 0].cpu(), env.pose[:, 1].cpu()
+        step += 1
+        pose = env.pose.cpu()
+        x, y = pose[:, 0], pose[:, 1]
         a, f = env.params[:, F.AMPLITUDE].cpu(), env.params[:, F.FREQUENCY].cpu()
         deviation = (y - a * torch.sin(f * x)).abs()
         sum_sq += torch.where(active, deviation**2, 0.0)
         max_dev = torch.where(active, torch.maximum(max_dev, deviation), max_dev)
         samples += active.double()
-    trial = {
+        if record:
+            poses.append(torch.where(active[:, None], pose, float("nan")))
+        if progress is not None and step % report_every == 0:
+            progress(step / cap, int((~env.finished).sum()))
+    per_env = {
         "success": env.success.cpu().numpy(),
         "distance": env.pose[:, 0].clamp(0.0, length).cpu().numpy(),
         "path_length": env.path_length.cpu().numpy(),
@@ -74,7 +117,25 @@ def evaluate(
         "rms_lateral": torch.sqrt(sum_sq / samples.clamp_min(1)).numpy(),
         "max_lateral": max_dev.numpy(),
     }
-    return {"trials": trial, "summary": summarize(trial)}
+    results = {}
+    for k, name in enumerate(names):
+        trial = {key: values[k :: len(names)] for key, values in per_env.items()}
+        results[name] = {"trials": trial, "summary": summarize(trial)}
+        if record:
+            results[name]["poses"] = torch.stack(poses)[:, k :: len(names)].numpy()
+            results[name]["params"] = env.params[k :: len(names)].cpu().numpy()
+            results[name]["seeds"] = env.seeds[k :: len(names)].cpu().numpy()
+    return results
+
+
+def _observation(env: CropRowEnv, obs) -> Observation:
+    return Observation(
+        policy=obs,
+        row_maps=env.history if env.cfg.observation == "row_map" else None,
+        points=env.last_points,
+        ring=env.lidar.ring if env.last_points is not None else None,
+        dt=env.dt,
+    )
 
 
 def summarize(trial: dict) -> dict:

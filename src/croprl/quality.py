@@ -18,8 +18,9 @@ from pathlib import Path
 import torch
 
 from croprl.checkpoint import load_checkpoint
+from croprl.controllers.policy import PolicyController
 from croprl.evaluation import evaluate
-from croprl.train import PolicyController, Trainer, world_of
+from croprl.train import Trainer, world_of
 
 
 def meets_target(actor, cfg: dict, trials: int, length: float, seed: int = 7) -> tuple[bool, dict]:

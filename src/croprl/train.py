@@ -27,6 +27,7 @@ from rsl_rl.algorithms import PPO
 
 from croprl import presets
 from croprl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
+from croprl.controllers.policy import PolicyController
 from croprl.env import CropRowEnv, EnvConfig
 from croprl.evaluation import evaluate
 from croprl.world import make_world
@@ -75,22 +76,6 @@ def make_env(cfg: dict, rank: int = 0) -> CropRowEnv:
             device=cfg["device"],
         )
     )
-
-
-class PolicyController:
-    """An rsl-rl actor as an evaluation controller: mean actions, or sampled ones as the paper did."""
-
-    def __init__(self, actor, sampled: bool, seed: int = 0):
-        self.actor, self.sampled = actor, sampled
-        self.generator = torch.Generator().manual_seed(seed)
-
-    def __call__(self, obs):
-        mean = self.actor(obs)
-        if not self.sampled:
-            return mean
-        self.actor.distribution.update(mean)
-        noise = torch.randn(mean.shape, generator=self.generator).to(mean.device)
-        return mean + self.actor.output_std * noise
 
 
 class Trainer:

@@ -1,0 +1,51 @@
+"""Controllers: what drives the robot, learned or hand-built, behind one interface.
+
+Evaluation (and `croprl eval`) calls every controller the same way:
+
+    controller.reset(num_envs, device)          # once per rollout
+    actions = controller(observation)           # each control step: (N, 1) in [-1, 1], omega = a * omega_max
+
+`Observation` carries what the robot senses, batched over environments: the row-map history the
+policy sees and, for controllers that ask for it (`needs_points = True`), the raw middle-channel
+scan in the sensor frame. A controller never sees the true pose.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import torch
+from tensordict import TensorDict
+
+
+@dataclass
+class Observation:
+    """One control step's sensing, batched over N environments."""
+
+    policy: TensorDict  # the env's observation TensorDict ("policy": what a learned actor reads)
+    row_maps: torch.Tensor | None  # (N, tau, X, Y) row-map history, oldest first; None for raw-point envs
+    points: torch.Tensor | None  # (N, P, 3) float32, sensor frame (x forward, z up), NaN = no return
+    ring: torch.Tensor | None  # (P,) the VLP-16 ring of each point
+    dt: float  # s, control period
+
+
+@runtime_checkable
+class Controller(Protocol):
+    needs_points: bool  # does it read Observation.points (the env then exposes raw scans)
+
+    def reset(self, num_envs: int, device: torch.device) -> None: ...
+
+    def __call__(self, observation: Observation) -> torch.Tensor: ...
+
+
+BUILT_IN = ("geometric",)
+
+
+def make_controller(name: str, world, **overrides) -> Controller:
+    """A built-in controller by name, configured for `world` (its robot and sensor)."""
+    if name == "geometric":
+        from croprl.controllers.geometric import GeometricConfig, GeometricRowFollower
+
+        return GeometricRowFollower(GeometricConfig(**overrides), world)
+    raise ValueError(f"unknown controller {name!r}; built-in controllers: {', '.join(BUILT_IN)}")
