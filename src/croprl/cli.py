@@ -1,4 +1,4 @@
-"""The `croprl` command line: `scan`, `bench`, `train`."""
+"""The `croprl` command line: `scan`, `bench`, `train`, `export`, `replay`."""
 
 from __future__ import annotations
 
@@ -54,6 +54,20 @@ def _train(args) -> int:
     return 0
 
 
+def _export(args) -> int:
+    from croprl.export import export_policy
+
+    onnx_path, json_path = export_policy(args.policy, args.out)
+    print(f"wrote {onnx_path} and {json_path}")
+    return 0
+
+
+def _replay(args) -> int:
+    from croprl.deploy.replay import run
+
+    return run(args)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="croprl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -90,6 +104,20 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train a policy with rsl-rl PPO (default preset: cpu)")
     add_arguments(train)
     train.set_defaults(run=_train)
+
+    export = sub.add_parser("export", help="a trained policy as policy.onnx + policy.json, for croprl.deploy")
+    export.add_argument("policy", help="run directory or checkpoint (.pt)")
+    export.add_argument("--out", default=None, help="output directory (default: the run's directory)")
+    export.set_defaults(run=_export)
+
+    replay = sub.add_parser("replay", help="run an exported policy over a rosbag2 or .pcd recording")
+    replay.add_argument("recording", help="rosbag2 directory, .db3/.mcap file, .pcd file or directory of .pcd")
+    replay.add_argument("--policy", required=True, help="policy.onnx (its policy.json beside it) or their directory")
+    replay.add_argument("--topic", default=None, help="PointCloud2 topic (default: the recording's only one)")
+    replay.add_argument("--out", default=None, help="output prefix: PREFIX-omega.csv, PREFIX-replay.gif")
+    replay.add_argument("--gif-frames", type=int, default=150, help="at most this many frames in the GIF")
+    replay.add_argument("--no-gif", action="store_true", help="write the CSV only")
+    replay.set_defaults(run=_replay)
     return parser
 
 

@@ -1,0 +1,17 @@
+"""Deployment: drive a robot from real point clouds with an exported policy, without PyTorch.
+
+    croprl export runs/<run>                       # policy.onnx + policy.json beside it
+    follower = RowFollower("runs/<run>/policy.json")
+    v, omega = follower.step(points, ring)         # one VLP-16 scan -> the command (or a stop, and why)
+
+Modules: `config` (the JSON the runtime preprocesses by), `channels` (middle-channel selection, ring
+checked by elevation), `pointcloud2` (PointCloud2 decoding by its field table), `follower` (the
+runtime and its watchdog), `recordings` (rosbag2 and .pcd readers), `replay` (`croprl replay`),
+`node` (the ROS 2 node), `bench` (the timing), `parity` (simulator -> rosbag2 -> replay).
+"""
+
+from croprl.deploy.channels import ScanError
+from croprl.deploy.config import DeployConfig, DeployConfigError
+from croprl.deploy.follower import STOP, Command, RowFollower, WatchdogConfig
+
+__all__ = ["STOP", "Command", "DeployConfig", "DeployConfigError", "RowFollower", "ScanError", "WatchdogConfig"]

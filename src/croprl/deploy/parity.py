@@ -1,0 +1,136 @@
+"""Parity, end to end: the policy inside the simulator versus the same scans replayed as a recording.
+
+The simulator drives one robot with the PyTorch actor (mean actions) and keeps, per control step,
+the scan, the row map it computed and the omega it commanded. The scans are written as a rosbag2
+in the Velodyne driver's layout, all 16 rings (the 12 the policy ignores cast by a second, full
+VLP-16 so the channel selection has real points to reject), misses dropped as the driver does.
+`croprl replay`'s code then reads the bag and must give the identical row maps and the same omega.
+
+    python -m croprl.deploy.parity runs/<run> --scans 200     # prints max |delta omega| and map equality
+
+Needs PyTorch (the simulator); the robot side it checks does not.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+from dataclasses import dataclass, replace
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from croprl.checkpoint import save_checkpoint
+from croprl.controllers.policy import load_policy
+from croprl.deploy.follower import RowFollower
+from croprl.deploy.recordings import write_bag
+from croprl.deploy.replay import replay
+from croprl.env import CropRowEnv, EnvConfig
+from croprl.lidar import Lidar
+
+
+@dataclass
+class SimRecord:
+    stamps: list[float]  # s
+    maps: list[np.ndarray]  # the simulator's row map of each scan
+    omega: list[float]  # rad/s, what the policy commanded inside the simulator
+    bag: Path
+
+
+def small_checkpoint(path: str | Path, seed: int = 0, hidden: tuple[int, ...] = (64, 32), field: dict | None = None):
+    """A randomly initialised actor in the cpu preset's format: a policy for tests, no training needed."""
+    from rsl_rl.models import MLPModel
+    from tensordict import TensorDict
+
+    from croprl import presets
+    from croprl.train import rsl_rl_config, world_of
+
+    cfg = presets.resolve("cpu", {"actor.hidden_dims": list(hidden)})
+    if field is not None:
+        cfg["field"] = dict(field)
+    torch.manual_seed(seed)
+    frame = world_of(cfg).row_map.cells_x * world_of(cfg).row_map.cells_y
+    actor_cfg = dict(rsl_rl_config(cfg)["actor"])
+    actor_cfg.pop("class_name")
+    obs = TensorDict({"policy": torch.zeros(1, cfg["env"]["history"] * frame)}, batch_size=[1])
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 1, **actor_cfg)
+    return save_checkpoint({"actor_state_dict": actor.state_dict(), "config": cfg, "iteration": 0}, path)
+
+
+def record_sim(
+    policy: str | Path, bag: str | Path, scans: int = 100, seed: int = 0, storage: str = "mcap"
+) -> SimRecord:
+    """Drive the simulator with the trained actor (mean actions) and record its scans as a rosbag2.
+
+    Stops early if the robot collides or reaches the row's end (the scans after would be empty)."""
+    loaded = load_policy(policy)
+    from croprl.train import world_of
+
+    world = world_of(loaded.config)
+    env = CropRowEnv(
+        EnvConfig(num_envs=1, world=world, history=loaded.history, mode="eval", expose_points=True, seed=seed)
+    )
+    full = Lidar(replace(world.lidar, rings=tuple(range(len(world.lidar.elevations_deg)))))
+    middle = list(world.lidar.rings)
+    columns, n_rings = world.lidar.columns, len(world.lidar.elevations_deg)
+    obs = env.get_observations()
+    stamps, maps, omegas, recorded = [], [], [], []
+    for k in range(scans):
+        stamp = 1000.0 + k * env.dt  # a plausible wall-clock-like stamp, 0.1 s apart
+        points = env.last_points[0].numpy()
+        with torch.inference_mode():
+            action = loaded.actor(obs)
+            rest, _ = full.update(env.params, env.seeds, env.pose, torch.tensor([k]), points=True)
+        scan = rest[0].numpy().reshape(columns, n_rings, 3).copy()
+        scan[:, middle] = points.reshape(columns, len(middle), 3)
+        ring = np.tile(np.arange(n_rings, dtype=np.uint16), columns)
+        recorded.append((stamp, scan.reshape(-1, 3), ring))
+        stamps.append(stamp)
+        maps.append(env.history[0, -1].numpy().copy())
+        omegas.append(float(action.clamp(-1, 1)[0, 0]) * world.robot.omega_max)
+        obs, _, dones, _ = env.step(action)
+        if bool(dones[0]):
+            break
+    return SimRecord(stamps, maps, omegas, write_bag(bag, recorded, storage=storage))
+
+
+def compare(record: SimRecord, exported: str | Path) -> dict:
+    """Replay the recorded bag through RowFollower; the figures of its agreement with the simulator."""
+    steps = list(replay(record.bag, RowFollower(exported)))
+    if len(steps) != len(record.omega):
+        raise AssertionError(f"replay gave {len(steps)} commands for {len(record.omega)} recorded scans")
+    delta = [abs(s.command.omega - w) for s, w in zip(steps, record.omega, strict=True)]
+    same_maps = [
+        s.row_map is not None and np.array_equal(s.row_map, m) for s, m in zip(steps, record.maps, strict=True)
+    ]
+    return {
+        "scans": len(steps),
+        "max_abs_delta_omega": max(delta),
+        "identical_row_maps": int(sum(same_maps)),
+        "stops": sum(s.stop_reason is not None for s in steps),
+        "replay_omega": [s.command.omega for s in steps],
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m croprl.deploy.parity", description=__doc__.split("\n\n")[0])
+    parser.add_argument("policy", help="run directory or checkpoint")
+    parser.add_argument("--scans", type=int, default=200)
+    parser.add_argument("--out", default="parity", help="directory for the export and the bag")
+    args = parser.parse_args(argv)
+    from croprl.export import export_policy
+
+    out = Path(args.out)
+    shutil.rmtree(out / "sim-scans", ignore_errors=True)  # a previous run's bag
+    onnx_path, _ = export_policy(args.policy, out)
+    record = record_sim(args.policy, out / "sim-scans", scans=args.scans)
+    result = compare(record, onnx_path)
+    result.pop("replay_omega")
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
