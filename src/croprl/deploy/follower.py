@@ -137,14 +137,18 @@ class RowFollower:
     def check(self, now: float) -> Command | None:
         """The watchdog's tick: STOP if no usable scan arrived within scan_timeout of `now`, else None."""
         if self.last_stamp is None or now - self.last_stamp > self.watchdog.scan_timeout:
-            since = (
-                "no usable scan yet" if self.last_stamp is None else f"no usable scan for {now - self.last_stamp:.2f} s"
-            )
+            # one wording while it lasts, so that a node logs it once
+            since = "no usable scan yet" if self.last_stamp is None else "no usable scan"
+            since += f" within scan_timeout = {self.watchdog.scan_timeout:g} s"
             return self._stop(since, keep_stamp=True)
         return None
 
     def reset(self) -> None:
         self.history, self.last_stamp = None, None
+
+    def stop(self, reason: str) -> Command:
+        """Stop for a reason found outside the follower (a message that did not decode, say)."""
+        return self._stop(reason)
 
     def _stop(self, reason: str, keep_stamp: bool = False) -> Command:
         self.stop_reason = reason
