@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import logging
 import warnings
 from pathlib import Path
 
@@ -34,6 +35,32 @@ class _MeanAction(torch.nn.Module):
         return self.onnx_model(obs)
 
 
+def export_onnx(actor, observation_size: int, path: str | Path) -> Path:
+    """The actor's mean action (normalizer included) as ONNX: "obs" (batch, size) -> "actions" (batch, 1)."""
+    model = _MeanAction(actor).eval()
+    example = torch.zeros(2, observation_size)
+    # the exporter narrates every pass on stdout and logs that torchvision is absent; a CLI user wants one line
+    quiet = logging.getLogger("torch.onnx")
+    level = quiet.level
+    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
+        warnings.simplefilter("ignore")
+        quiet.setLevel(logging.ERROR)
+        torch.onnx.export(
+            model,
+            (example,),
+            path,
+            input_names=["obs"],
+            output_names=["actions"],
+            dynamic_shapes=({0: torch.export.Dim("batch", min=1)},),
+            opset_version=OPSET,
+            dynamo=True,
+            external_data=False,
+            verbose=False,
+        )
+        quiet.setLevel(level)
+    return Path(path)
+
+
 def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = None) -> tuple[Path, Path]:
     """Write policy.onnx and policy.json for a run directory or checkpoint; returns their paths.
 
@@ -53,24 +80,8 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
     out_dir.mkdir(parents=True, exist_ok=True)
     onnx_path, json_path = out_dir / "policy.onnx", out_dir / "policy.json"
 
-    model = _MeanAction(loaded.actor).eval()
     size = loaded.history * world.row_map.cells_x * world.row_map.cells_y
-    example = torch.zeros(2, size)
-    # the exporter narrates every pass on stdout; a CLI user wants one line
-    with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
-        warnings.simplefilter("ignore")
-        torch.onnx.export(
-            model,
-            (example,),
-            onnx_path,
-            input_names=["obs"],
-            output_names=["actions"],
-            dynamic_shapes=({0: torch.export.Dim("batch", min=1)},),
-            opset_version=OPSET,
-            dynamo=True,
-            external_data=False,
-            verbose=False,
-        )
+    export_onnx(loaded.actor, size, onnx_path)
 
     lidar, robot = world.lidar, world.robot
     config = DeployConfig(

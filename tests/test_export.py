@@ -1,0 +1,85 @@
+"""`croprl export`: the ONNX graph computes what the PyTorch actor computes, and the JSON says how to feed it."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import onnxruntime as ort
+import pytest
+import torch
+from rsl_rl.models import MLPModel
+from tensordict import TensorDict
+
+from croprl import __version__
+from croprl.cli import main
+from croprl.controllers.policy import load_policy
+from croprl.deploy.config import DeployConfig, sha256_of
+from croprl.deploy.parity import small_checkpoint
+from croprl.export import export_onnx
+from croprl.world import make_world
+
+
+@pytest.fixture(scope="module")
+def exported(tmp_path_factory):
+    root = tmp_path_factory.mktemp("export")
+    checkpoint = small_checkpoint(root / "run" / "policy.pt", seed=1)
+    assert main(["export", str(root / "run")]) == 0  # the command line, as a user runs it
+    return checkpoint, root / "run" / "policy.onnx", root / "run" / "policy.json"
+
+
+def _onnx(path, obs: np.ndarray) -> np.ndarray:
+    session = ort.InferenceSession(str(path), providers=["CPUExecutionProvider"])
+    return session.run(None, {"obs": obs.astype(np.float32)})[0]
+
+
+def test_onnx_matches_the_pytorch_actor_on_many_inputs_and_batch_sizes(exported):
+    checkpoint, onnx_path, _ = exported
+    actor = load_policy(checkpoint).actor
+    rng = np.random.default_rng(0)
+    for batch in (1, 7, 512):  # the batch axis is dynamic
+        row_maps = rng.integers(0, 5, size=(batch, 2700)) / 4.0  # values a row map takes
+        noise = rng.normal(0, 3, size=(batch, 2700))  # and far outside them
+        for obs in (row_maps, noise):
+            with torch.inference_mode():
+                want = actor(TensorDict({"policy": torch.tensor(obs, dtype=torch.float32)}, batch_size=[batch]))
+            got = _onnx(onnx_path, obs)
+            assert got.shape == (batch, 1)
+            np.testing.assert_allclose(got, want.numpy(), atol=1e-5, rtol=1e-5)
+
+
+def test_the_observation_normalizer_is_part_of_the_graph(tmp_path):
+    obs = TensorDict({"policy": torch.zeros(1, 12)}, batch_size=[1])
+    actor = MLPModel(obs, {"actor": ["policy"]}, "actor", 1, hidden_dims=[8], obs_normalization=True).eval()
+    actor.obs_normalizer.train()
+    actor.obs_normalizer.update(torch.randn(256, 12) * 5 + 2)  # mean and std far from 0 and 1
+    actor.obs_normalizer.eval()
+    path = export_onnx(actor, 12, tmp_path / "normalized.onnx")
+    x = torch.randn(33, 12) * 5 + 2
+    with torch.inference_mode():
+        want = actor(TensorDict({"policy": x}, batch_size=[33]))
+    np.testing.assert_allclose(_onnx(path, x.numpy()), want.numpy(), atol=1e-5)
+
+
+def test_the_json_carries_the_training_preprocessing(exported):
+    checkpoint, onnx_path, json_path = exported
+    config = DeployConfig.read(json_path)
+    world = make_world("default", **load_policy(checkpoint).config["field"])
+    assert config.row_map == world.row_map
+    assert (config.history, config.observation_size) == (3, 2700)
+    assert (config.speed, config.omega_max, config.control_dt) == (0.563, 1.2, 0.1)
+    assert config.sensor.rings == (6, 7, 8, 9)
+    assert config.sensor.elevations_deg[6:10] == (-3.0, -1.0, 1.0, 3.0)
+    assert (config.sensor.min_range, config.sensor.mount_height) == (0.0, 0.40)
+    assert config.croprl_version == __version__
+    assert config.model_file == "policy.onnx" and config.model_sha256 == sha256_of(onnx_path)
+    assert json.loads(json_path.read_text())["format"] == "croprl-deploy-1"
+    assert config.source["checkpoint"].endswith("policy.pt")
+
+
+def test_cli_export_errors(tmp_path, capsys):
+    assert main(["export", str(tmp_path / "no-such-run")]) == 2
+    assert "croprl export: error:" in capsys.readouterr().err
+    (tmp_path / "broken.pt").write_bytes(b"not a checkpoint")
+    assert main(["export", str(tmp_path / "broken.pt")]) == 2
+    assert "not a readable croprl checkpoint" in capsys.readouterr().err
