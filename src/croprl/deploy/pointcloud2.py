@@ -58,10 +58,11 @@ def cloud_dtype(fields: list[Field], point_step: int, big_endian: bool) -> np.dt
         names.append(f.name)
         formats.append(base if f.count == 1 else (base, (f.count,)))
         offsets.append(f.offset)
-    try:
-        return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
-    except ValueError as error:  # overlapping fields
-        raise CloudError(f"PointCloud2 fields do not fit a point: {error}") from error
+    spans = sorted((o, o + np.dtype(f).itemsize, n) for n, f, o in zip(names, formats, offsets, strict=True))
+    for (_, end, name), (start, _, other) in zip(spans, spans[1:], strict=False):
+        if start < end:  # NumPy would allow it; no driver writes it, so the table is wrong
+            raise CloudError(f"PointCloud2 fields {name!r} and {other!r} overlap: the fields do not fit a point")
+    return np.dtype({"names": names, "formats": formats, "offsets": offsets, "itemsize": point_step})
 
 
 def decode(msg) -> np.ndarray:
