@@ -1,0 +1,277 @@
+"""The robot side: RowFollower, its watchdog, recorded data, `croprl replay`, and parity with the simulator.
+
+One small random policy is exported once; the simulator drives a straight row with it and its scans
+are recorded as a rosbag2 in the Velodyne layout (all 16 rings). Everything else reads that.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from croprl.cli import main
+from croprl.deploy import STOP, DeployConfigError, RowFollower, ScanError, WatchdogConfig
+from croprl.deploy.config import sha256_of
+from croprl.deploy.parity import compare, record_sim, small_checkpoint
+from croprl.deploy.pointcloud2 import xyz_ring
+from croprl.deploy.recordings import RecordingError, read_scans, write_bag
+from croprl.export import export_policy
+from croprl.rowmap import row_map
+
+SCANS = 25
+FIRING_ORDER = np.array([0, 2, 4, 6, 8, 10, 12, 14, 1, 3, 5, 7, 9, 11, 13, 15])  # laser id -> ring, VLP-16 packets
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory):
+    root = tmp_path_factory.mktemp("deploy")
+    checkpoint = small_checkpoint(root / "policy.pt", seed=3, field={"amplitude": 0.0, "frequency": 1.8})
+    onnx_path, json_path = export_policy(checkpoint, root / "export")
+    record = record_sim(checkpoint, root / "bag", scans=SCANS)
+    scans = list(read_scans(record.bag))
+    return record, onnx_path, json_path, scans
+
+
+def _xyz(scan):
+    return xyz_ring(scan.cloud)
+
+
+# -- parity -------------------------------------------------------------------------------------
+
+
+def test_replayed_bag_gives_the_simulators_row_maps_and_omega(sim):
+    record, onnx_path, _, _ = sim
+    result = compare(record, onnx_path)
+    assert result["scans"] == SCANS, "the policy collided before the recording ended"
+    assert result["identical_row_maps"] == SCANS
+    assert result["stops"] == 0
+    assert result["max_abs_delta_omega"] < 1e-5
+
+
+def test_db3_and_mcap_and_both_velodyne_layouts_replay_alike(sim, tmp_path):
+    record, onnx_path, _, scans = sim
+    recorded = [(s.stamp, *_xyz(s)) for s in scans]
+    omegas = {}
+    for storage, layout in (("sqlite3", "velodyne"), ("mcap", "velodyne-pcl")):
+        bag = write_bag(tmp_path / f"{storage}-{layout}", recorded, storage=storage, layout=layout)
+        follower = RowFollower(onnx_path)
+        omegas[storage] = [follower.step(s.cloud, stamp=s.stamp).omega for s in read_scans(bag)]
+    assert (tmp_path / "sqlite3-velodyne" / "sqlite3-velodyne.db3").is_file()
+    np.testing.assert_array_equal(omegas["sqlite3"], omegas["mcap"])
+    np.testing.assert_allclose(omegas["mcap"], record.omega, atol=1e-5)
+
+
+def test_croprl_replay_writes_csv_and_gif(sim, tmp_path):
+    record, onnx_path, _, _ = sim
+    prefix = tmp_path / "out" / "field"
+    args = ["replay", str(record.bag), "--topic", "/velodyne_points", "--policy", str(onnx_path)]
+    assert main([*args, "--out", str(prefix), "--gif-frames", "8"]) == 0
+    with open(tmp_path / "out" / "field-omega.csv") as handle:
+        rows = list(csv.DictReader(handle))
+    assert len(rows) == SCANS
+    np.testing.assert_allclose([float(r["omega_radps"]) for r in rows], record.omega, atol=1e-5)
+    assert all(r["stop_reason"] == "" and float(r["v_mps"]) == 0.563 for r in rows)
+    assert Image.open(tmp_path / "out" / "field-replay.gif").n_frames == 8
+
+
+def test_the_robot_runtime_needs_no_torch(sim):
+    _, onnx_path, _, _ = sim
+    code = (
+        "import sys; sys.modules['torch'] = None\n"  # any import of torch now fails
+        "import numpy as np\n"
+        "from croprl.deploy import RowFollower\n"
+        "from croprl.deploy.recordings import read_scans\n"
+        f"f = RowFollower({str(onnx_path)!r})\n"
+        f"print(f.step(next(read_scans({str(onnx_path.parent.parent / 'bag')!r})).cloud))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    assert "Command(v=0.563" in out.stdout
+
+
+# -- RowFollower ----------------------------------------------------------------------------------
+
+
+def test_history_is_the_last_tau_maps_oldest_first(sim):
+    _, onnx_path, _, scans = sim
+    follower = RowFollower(onnx_path)
+    first = follower.step(scans[0].cloud)
+    maps = [follower.last_map]
+    assert np.array_equal(follower.history, np.repeat(maps[0][None], 3, axis=0))  # filled with the first map
+    for scan in scans[1:4]:
+        command = follower.step(scan.cloud)
+        maps.append(follower.last_map)
+    np.testing.assert_array_equal(follower.history, np.stack(maps[-3:]))
+    action = follower.act(np.stack(maps[-3:]).reshape(1, -1))[0, 0]
+    assert command.omega == pytest.approx(np.clip(action, -1, 1) * 1.2, abs=1e-7)
+    assert first.v == 0.563
+
+
+def test_without_a_ring_field_channels_come_from_elevation(sim):
+    _, onnx_path, _, scans = sim
+    xyz, ring = _xyz(scans[5])
+    follower = RowFollower(onnx_path)
+    with_ring = follower.preprocess(xyz, ring)
+    np.testing.assert_array_equal(follower.preprocess(xyz), with_ring)  # plain N x 3
+    no_ring_field = scans[5].cloud[["x", "y", "z", "intensity"]]
+    np.testing.assert_array_equal(follower.preprocess(no_ring_field), with_ring)
+    middle = np.isin(ring, [6, 7, 8, 9])
+    np.testing.assert_array_equal(with_ring, row_map(xyz[middle]))  # exactly the middle four rings
+
+
+def test_a_driver_numbering_lasers_in_firing_order_is_refused(sim):
+    _, onnx_path, _, scans = sim
+    xyz, ring = _xyz(scans[5])
+    firing_id = np.argsort(FIRING_ORDER)[ring]  # what a raw-packet driver would call each laser
+    follower = RowFollower(onnx_path)
+    with pytest.raises(ScanError, match="disagrees with the points' elevation"):
+        follower.preprocess(xyz, firing_id)
+    assert follower.step(xyz, firing_id) == STOP
+    assert "numbers lasers differently" in follower.stop_reason
+
+
+@pytest.mark.parametrize(
+    ("points", "ring", "reason"),
+    [
+        (np.full((100, 3), np.nan, np.float32), None, "no finite points"),
+        (np.array([[np.inf, 0, 0], [1, np.nan, 0]], np.float32), None, "no finite points"),
+        (np.zeros((0, 3), np.float32), None, "no finite points"),
+        (np.zeros((10, 4), np.float32), None, r"shape \(N, 3\)"),
+        (np.ones((10, 3), np.int32), None, "floating point"),
+        ([[1.0, 0.0, 0.0]], None, "NumPy array"),
+        (np.ones((10, 3), np.float32), np.zeros(9, np.int64), "one per point"),
+        (np.zeros(5, dtype=[("x", "f4"), ("y", "f4")]), None, "no 'z' field"),
+    ],
+)
+def test_unusable_scans_stop_the_robot_and_say_why(sim, points, ring, reason):
+    _, onnx_path, _, scans = sim
+    follower = RowFollower(onnx_path)
+    follower.step(scans[0].cloud)
+    assert follower.step(points, ring) == STOP
+    assert re.search(reason, follower.stop_reason), follower.stop_reason
+    assert follower.history is None  # the next good scan starts a fresh history
+    assert follower.step(scans[1].cloud).v == 0.563 and follower.stop_reason is None
+
+
+def test_a_cloud_without_middle_channel_points_stops(sim):
+    _, onnx_path, _, scans = sim
+    xyz, ring = _xyz(scans[5])
+    outer = ~np.isin(ring, [6, 7, 8, 9])
+    follower = RowFollower(onnx_path)
+    assert follower.step(xyz[outer], ring[outer]) == STOP
+    assert "no points on the policy's channels" in follower.stop_reason
+    few = np.isin(ring, [7]) & (np.arange(len(ring)) % 50 == 0)
+    assert follower.step(xyz[few], ring[few]) == STOP
+    assert "a partial or broken scan" in follower.stop_reason
+
+
+def test_nan_and_inf_points_among_good_ones_are_ignored(sim):
+    _, onnx_path, _, scans = sim
+    xyz, ring = _xyz(scans[5])
+    follower = RowFollower(onnx_path)
+    clean = follower.preprocess(xyz, ring)
+    dirty = xyz.copy()
+    dirty[::97] = np.nan
+    dirty[1::97, 0] = np.inf
+    keep = np.ones(len(xyz), bool)
+    keep[::97] = keep[1::97] = False
+    np.testing.assert_array_equal(follower.preprocess(dirty, ring), follower.preprocess(xyz[keep], ring[keep]))
+    assert np.abs(follower.preprocess(dirty, ring) - clean).sum() <= 0.25 * 60  # a few cells at most
+
+
+def test_the_watchdog_stops_when_scans_stop_arriving(sim):
+    _, onnx_path, _, scans = sim
+    follower = RowFollower(onnx_path, WatchdogConfig(scan_timeout=0.3))
+    assert follower.check(now=0.0) == STOP and follower.stop_reason.startswith("no usable scan yet")
+    assert follower.step(scans[0].cloud, stamp=10.0).v > 0
+    assert follower.check(now=10.2) is None  # fresh enough
+    assert follower.check(now=10.5) == STOP
+    assert "no usable scan within scan_timeout = 0.3 s" == follower.stop_reason
+    assert follower.step(scans[1].cloud, stamp=10.4).v > 0  # driving again, from a fresh history
+    assert np.array_equal(follower.history[0], follower.history[-1])
+    assert follower.step(scans[2].cloud, stamp=10.4) == STOP  # a repeated stamp
+    assert "is not after the previous one" in follower.stop_reason
+
+
+def test_a_gap_between_scans_restarts_the_history(sim):
+    _, onnx_path, _, scans = sim
+    follower = RowFollower(onnx_path, WatchdogConfig(scan_timeout=0.3))
+    for k in range(3):
+        follower.step(scans[k].cloud, stamp=0.1 * k)
+    assert not np.array_equal(follower.history[0], follower.history[-1])
+    follower.step(scans[3].cloud, stamp=5.0)
+    assert all(np.array_equal(m, follower.last_map) for m in follower.history)
+
+
+# -- bad files ----------------------------------------------------------------------------------
+
+
+def test_a_corrupt_onnx_file_or_a_json_that_does_not_fit_are_refused(sim, tmp_path):
+    _, onnx_path, json_path, _ = sim
+    bad = tmp_path / "bad"
+    shutil.copytree(onnx_path.parent, bad)
+    (bad / "policy.onnx").write_bytes(onnx_path.read_bytes()[:1000])
+    with pytest.raises(DeployConfigError, match="does not match"):
+        RowFollower(bad / "policy.onnx")  # the JSON names another model
+    body = json.loads(json_path.read_text())
+    (bad / "policy.json").write_text(json.dumps({**body, "model_sha256": sha256_of(bad / "policy.onnx")}))
+    with pytest.raises(DeployConfigError, match="not a loadable ONNX model"):
+        RowFollower(bad / "policy.onnx")
+    (bad / "policy.onnx").write_bytes(onnx_path.read_bytes())
+    (bad / "policy.json").write_text(json.dumps({**body, "history": 2, "observation_size": 1800}))
+    with pytest.raises(DeployConfigError, match=r"takes input .* describes \(batch, 1800\)"):
+        RowFollower(bad / "policy.onnx")
+    (bad / "policy.json").write_text(json.dumps({**body, "history": 2}))
+    with pytest.raises(DeployConfigError, match="observation_size 2700 != history 2"):
+        RowFollower(bad)
+    (bad / "policy.json").write_text("{not json")
+    with pytest.raises(DeployConfigError, match="not a readable deployment JSON"):
+        RowFollower(bad)
+    with pytest.raises(DeployConfigError, match="trained at 0.40 m"):
+        RowFollower(onnx_path, mount_height=0.6)
+
+
+def test_truncated_or_corrupt_bags_are_clear_errors(sim, tmp_path, capsys):
+    record, onnx_path, _, _ = sim
+    broken = tmp_path / "broken"
+    shutil.copytree(record.bag, broken)
+    mcap = next(broken.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 3])
+    with pytest.raises(RecordingError):
+        list(read_scans(broken))
+    mcap.write_bytes(b"\x89MCAP0\r\n" + bytes(100))
+    with pytest.raises(RecordingError):
+        list(read_scans(broken))
+    assert main(["replay", str(broken), "--policy", str(onnx_path)]) == 2
+    assert "croprl replay: error:" in capsys.readouterr().err
+    with pytest.raises(RecordingError, match="no PointCloud2 topic /points"):
+        list(read_scans(record.bag, topic="/points"))
+    with pytest.raises(RecordingError, match="does not exist"):
+        list(read_scans(tmp_path / "nothing"))
+
+
+def test_pcd_files_replay_like_the_bag(sim, tmp_path):
+    import pypcd4
+
+    _, onnx_path, _, scans = sim
+    for k, scan in enumerate(scans[:4]):
+        xyz, ring = _xyz(scan)
+        columns = [xyz[:, 0], xyz[:, 1], xyz[:, 2], ring.astype(np.uint16)]
+        types = (np.float32, np.float32, np.float32, np.uint16)
+        pc = pypcd4.PointCloud.from_points(columns, ("x", "y", "z", "ring"), types)
+        pc.save(tmp_path / f"scan{k:03d}.pcd")
+    from_pcd, from_bag = RowFollower(onnx_path), RowFollower(onnx_path)
+    got = [from_pcd.step(s.cloud, stamp=s.stamp).omega for s in read_scans(tmp_path)]
+    want = [from_bag.step(s.cloud).omega for s in scans[:4]]
+    assert got == want
+    (tmp_path / "junk.pcd").write_text("VERSION nonsense\n")
+    with pytest.raises(RecordingError, match="not a readable .pcd"):
+        list(read_scans(tmp_path / "junk.pcd"))
