@@ -1,0 +1,25 @@
+"""MuJoCo sim-to-sim: a second opinion on a controller, with MuJoCo's physics and contacts.
+
+The same fields (seed for seed), starts, sensing and evaluation protocol as croprl's batched
+simulator, with a TerraSentia-class skid-steer multibody (`model`), its embedded yaw-rate servo
+(`servo`) and collisions from MuJoCo's contacts (`vehicle`, `pool`). Needs the optional extra:
+`pip install 'croprl[mujoco]'`. See docs/sim2sim.md.
+
+    from croprl.sim2sim import evaluate_fields
+    results = evaluate_fields(controller, world, {"straight": field}, trials=15, length=100.0)
+"""
+
+from __future__ import annotations
+
+
+def evaluate_fields(*args, **kwargs):
+    """`croprl.sim2sim.evaluation.evaluate_fields` (imported on first use: MuJoCo is optional)."""
+    from croprl.sim2sim._mujoco import require_mujoco
+
+    require_mujoco()
+    from croprl.sim2sim.evaluation import evaluate_fields as run
+
+    return run(*args, **kwargs)
+
+
+__all__ = ["evaluate_fields"]
