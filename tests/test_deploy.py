@@ -74,12 +74,12 @@ def test_croprl_replay_writes_csv_and_gif(sim, tmp_path):
     prefix = tmp_path / "out" / "field"
     args = ["replay", str(record.bag), "--topic", "/velodyne_points", "--policy", str(onnx_path)]
     assert main([*args, "--out", str(prefix), "--gif-frames", "8"]) == 0
-    with open(tmp_path / "out" / "field-omega.csv") as handle:
+    with open(tmp_path / "out" / "field.csv") as handle:
         rows = list(csv.DictReader(handle))
     assert len(rows) == SCANS
     np.testing.assert_allclose([float(r["omega_radps"]) for r in rows], record.omega, atol=1e-5)
     assert all(r["stop_reason"] == "" and float(r["v_mps"]) == 0.563 for r in rows)
-    assert Image.open(tmp_path / "out" / "field-replay.gif").n_frames == 8
+    assert Image.open(tmp_path / "out" / "field.gif").n_frames == 8
 
 
 def test_the_robot_runtime_needs_no_torch(sim):

@@ -90,9 +90,10 @@ def run(args) -> int:
     steps = list(replay(args.recording, follower, args.topic))
     if not steps:
         raise ValueError(f"{args.recording} holds no scans on {args.topic or 'any PointCloud2 topic'}")
-    out = Path(args.out) if args.out else Path(args.recording).with_suffix("")
+    recording = Path(args.recording)
+    out = Path(args.out) if args.out else recording.parent / f"{recording.with_suffix('').name}-replay"
     out.parent.mkdir(parents=True, exist_ok=True)
-    csv_path, gif_path = out.parent / f"{out.name}-omega.csv", out.parent / f"{out.name}-replay.gif"
+    csv_path, gif_path = out.parent / f"{out.name}.csv", out.parent / f"{out.name}.gif"
     write_csv(steps, csv_path)
     stops = sum(s.stop_reason is not None for s in steps)
     print(f"wrote {csv_path}: {len(steps)} scans, {stops} stops")
