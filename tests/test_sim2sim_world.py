@@ -9,9 +9,11 @@ import pytest
 import torch
 
 from croprl import field as F
+from croprl.world import make_world
 
 mujoco = pytest.importorskip("mujoco")
 
+from croprl.sim2sim import evaluate_fields  # noqa: E402
 from croprl.sim2sim._mujoco import require_mujoco  # noqa: E402
 from croprl.sim2sim.geometry import LEAF_THICKNESS, field_world_xml, leaf_boxes  # noqa: E402
 from croprl.sim2sim.model import RobotModelConfig  # noqa: E402
@@ -102,3 +104,5 @@ def test_without_mujoco_the_error_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "mujoco", None)  # what an absent package looks like to import
     with pytest.raises(ImportError, match=r"pip install 'croprl\[mujoco\]'"):
         require_mujoco()
+    with pytest.raises(ImportError, match=r"croprl\[mujoco\]"):  # before any work
+        evaluate_fields(None, make_world(), {"field": F.FieldConfig()})

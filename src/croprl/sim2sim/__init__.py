@@ -11,15 +11,6 @@ simulator, with a TerraSentia-class skid-steer multibody (`model`), its embedded
 
 from __future__ import annotations
 
-
-def evaluate_fields(*args, **kwargs):
-    """`croprl.sim2sim.evaluation.evaluate_fields` (imported on first use: MuJoCo is optional)."""
-    from croprl.sim2sim._mujoco import require_mujoco
-
-    require_mujoco()
-    from croprl.sim2sim.evaluation import evaluate_fields as run
-
-    return run(*args, **kwargs)
-
+from croprl.sim2sim.evaluation import evaluate_fields  # imports without MuJoCo; needs it when called
 
 __all__ = ["evaluate_fields"]

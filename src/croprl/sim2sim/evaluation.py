@@ -13,6 +13,7 @@ from croprl import field as F
 from croprl.controllers import Observation
 from croprl.env import CropRowEnv, EnvConfig
 from croprl.evaluation import summarize
+from croprl.sim2sim._mujoco import require_mujoco
 from croprl.sim2sim.model import RobotModelConfig
 from croprl.sim2sim.rollout import MujocoRollout
 from croprl.sim2sim.servo import ServoConfig
@@ -41,6 +42,7 @@ def evaluate_fields(
     and start the batched evaluation draws for the same `seed`. `model` and `servo` configure the
     MuJoCo robot and its embedded controller; `threads` step robots in parallel (MuJoCo releases
     the GIL)."""
+    require_mujoco()
     if not fields:
         raise ValueError("evaluation needs at least one field, got an empty field list")
     if trials < 1:

@@ -104,6 +104,11 @@ class MujocoRollout:
         # croprl's sensing at MuJoCo's poses: the env scans the trials that were running, as it would
         env = self.env
         env.pose = self.pose.to(env.device, torch.float64).clone()
+        # the env's low-dimensional "privileged" state (for critics and test controllers): the command
+        # as croprl keeps it, and for croprl's lagged yaw rate the gyro's
+        env.omega_prev = torch.where(active, omega_cmd, env.omega_prev.cpu()).to(env.device)
+        rates = torch.tensor([r.yaw_rate for r in self.robots], dtype=torch.float64)
+        env.omega_lagged = torch.where(active, rates, env.omega_lagged.cpu()).to(env.device)
         frame, points = env._sense(active.to(env.device))
         env.history = torch.cat((env.history[:, 1:], frame[:, None]), dim=1)
         env.last_points = points
