@@ -49,7 +49,7 @@ def select_channels(
     min_range: float = 0.0,
     check: ChannelCheck = ChannelCheck(),
 ) -> np.ndarray:
-    """The finite points of the policy's channels nearer than no `min_range`, as (M, 3) float32.
+    """The finite points on the policy's channels at `min_range` or farther, as (M, 3) float32.
 
     xyz: (N, 3) finite or not; ring: (N,) integers or None."""
     finite = np.isfinite(xyz[:, 0] + xyz[:, 1] + xyz[:, 2])  # NaN or inf in any coordinate
