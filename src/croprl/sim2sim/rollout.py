@@ -47,7 +47,10 @@ class MujocoRollout:
         self.reach = pool_reach(self.robot_cfg)
         self.slots = stalk_slots(list(env.cfg.field_configs), self.reach)
         self.leaf_slots = self.slots * env._max_leaves if self.leaves_collide else 0
-        self.template = RobotTemplate(model or RobotModelConfig(), servo or ServoConfig(), self.slots, self.leaf_slots)
+        # the chassis is the world's footprint unless a model is given
+        rc = self.robot_cfg
+        model = model or RobotModelConfig(length=rc.length, width=rc.width, body_height=rc.body_height)
+        self.template = RobotTemplate(model, servo or ServoConfig(), self.slots, self.leaf_slots)
         n = env.num_envs
         self.num_envs = n
         self.robots = [self.template.robot() for _ in range(n)]

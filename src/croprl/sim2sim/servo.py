@@ -6,7 +6,7 @@ measured in MuJoCo). So the board closes a PI loop around the gyro's yaw rate: t
 the wheels for is the command plus kp * error plus ki * the error's integral, and per-side wheel
 speed setpoints follow from the unicycle model; each wheel's velocity servo (a MuJoCo actuator)
 tracks its setpoint. Open loop, a skid-steer base in a turn also drives faster than its mean wheel
-speed (the wheels scrub unevenly), up to +40 % at 1.2 rad/s in MuJoCo; the batched simulator holds
+speed (the wheels scrub unevenly), +12 % at 1.2 rad/s in MuJoCo; the batched simulator holds
 v = 0.563 m/s, so a second PI loop holds the measured ground speed (a velocimeter: on a real robot,
 GNSS or visual odometry) at the command. `speed_loop=False` leaves speed to wheel odometry.
 """
