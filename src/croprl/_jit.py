@@ -7,10 +7,18 @@ where Numba exists and the identical pure-Python function elsewhere.
 
 from __future__ import annotations
 
+import os
+
 try:  # pragma: no cover - exercised by whichever environment runs the tests
     import numba
 
     HAVE_NUMBA = True
+    # Numba's default OpenMP layer brings a second libgomp beside PyTorch's; after every parallel
+    # kernel its worker threads spin, and PyTorch's small per-step ops then ran up to 20x slower on
+    # 2 cores (an evaluation rollout: 42 s against 2 s). The workqueue layer blocks instead of
+    # spinning and casts as fast (docs/simulator.md). NUMBA_THREADING_LAYER still overrides this.
+    if "NUMBA_THREADING_LAYER" not in os.environ:
+        numba.config.THREADING_LAYER = "workqueue"
 
     def njit(*args, **kwargs):
         kwargs.setdefault("cache", True)

@@ -1,0 +1,125 @@
+"""The controller interface and the geometric row follower."""
+
+import math
+from dataclasses import replace
+
+import pytest
+import torch
+
+from croprl.controllers import Controller, Observation, make_controller
+from croprl.controllers.geometric import GeometricConfig, GeometricRowFollower
+from croprl.evaluation import evaluate_fields
+from croprl.world import make_world
+
+RINGS_DEG = (-3.0, -1.0, 1.0, 3.0)  # the middle four VLP-16 rings
+
+
+def column(x: float, y: float, leaf: bool = False) -> list:
+    """One azimuth column, ring by ring: a stalk returns on every ring, a leaf blade on one only."""
+    reach = math.hypot(x, y)
+    z = [reach * math.tan(math.radians(e)) for e in RINGS_DEG]
+    return [(x, y, zk) if not leaf or k == 1 else (math.nan,) * 3 for k, zk in enumerate(z)]
+
+
+def synthetic_scan(angle: float, offset: float = 0.0, spacing: float = 0.70, step: float = 0.05, gap=None, leaves=()):
+    """Returns on two straight rows at `angle` (rad) to the robot, the corridor centre `offset` m to the
+    left, in the VLP-16's column-major layout; `leaves` adds one-ring returns at (x, y)."""
+    points = []
+    for side in (+1, -1):
+        for k in range(int(2.5 / step)):
+            s = 0.2 + k * step  # along the row
+            if gap is not None and gap[0] <= s <= gap[1]:
+                continue
+            x = s * math.cos(angle) - (offset + side * spacing / 2) * math.sin(angle)
+            y = s * math.sin(angle) + (offset + side * spacing / 2) * math.cos(angle)
+            points += column(x, y)
+    for x, y in leaves:
+        points += column(x, y, leaf=True)
+    return torch.tensor(points, dtype=torch.float32)[None]
+
+
+def observe(points: torch.Tensor) -> Observation:
+    return Observation(policy=None, row_maps=None, points=points, ring=None, dt=0.1)
+
+
+def test_built_in_controllers_satisfy_the_interface():
+    controller = make_controller("geometric", make_world("default"))
+    assert isinstance(controller, Controller)
+    assert controller.needs_points
+    with pytest.raises(ValueError, match="unknown controller 'magic'"):
+        make_controller("magic", make_world("default"))
+    with pytest.raises(ValueError, match="GeometricConfig.law"):
+        GeometricConfig(law="magic")
+    with pytest.raises(ValueError, match="x_min < x_max"):
+        GeometricConfig(x_min=2.0, x_max=1.0)
+
+
+@pytest.mark.parametrize("angle_deg", [-4.0, 0.0, 3.0])
+def test_heading_and_offset_from_a_synthetic_scan(angle_deg):
+    controller = GeometricRowFollower(GeometricConfig(), make_world("clean"))
+    controller.reset(1, "cpu")
+    scan = synthetic_scan(math.radians(angle_deg), offset=0.04)
+    controller(observe(scan))
+    d = controller.diagnostics
+    assert bool(d["found_left"]) and bool(d["found_right"])
+    assert math.degrees(float(d["heading_error"])) == pytest.approx(angle_deg, abs=0.3)
+    assert float(d["lateral_offset"]) == pytest.approx(0.04 / math.cos(math.radians(angle_deg)), abs=0.01)
+
+
+def test_steers_toward_the_corridor_centre():
+    controller = GeometricRowFollower(GeometricConfig(), make_world("clean"))
+    controller.reset(2, "cpu")
+    scans = torch.cat((synthetic_scan(0.0, offset=0.08), synthetic_scan(0.0, offset=-0.08)))
+    action = controller(observe(scans))
+    assert action.shape == (2, 1)
+    assert action[0, 0] > 0 > action[1, 0]  # centre to the left: turn left (omega > 0)
+    assert bool((action.abs() <= 1).all())
+
+
+def test_holds_its_estimate_through_a_gap_then_gives_up():
+    world = make_world("clean")
+    controller = GeometricRowFollower(GeometricConfig(hold_time=0.3), world)
+    controller.reset(1, "cpu")
+    for _ in range(3):
+        controller(observe(synthetic_scan(0.0, offset=0.05)))
+    empty = torch.full((1, 12, 3), float("nan"))
+    controller(observe(empty))
+    d = controller.diagnostics
+    assert not bool(d["found_left"] | d["found_right"]) and not bool(d["lost"])
+    assert float(d["lateral_offset"]) == pytest.approx(0.05, abs=0.02)  # held, moved by odometry
+    for _ in range(3):
+        action = controller(observe(empty))
+    assert bool(controller.diagnostics["lost"]) and float(action) == 0.0  # lost: straight, and says so
+    controller(observe(synthetic_scan(0.0)))
+    assert not bool(controller.diagnostics["lost"])
+
+
+def test_one_row_missing_is_inferred_from_the_other():
+    controller = GeometricRowFollower(GeometricConfig(), make_world("clean"))
+    controller.reset(1, "cpu")
+    scan = synthetic_scan(0.0, offset=0.03)
+    left_only = scan[:, scan[0, :, 1] > 0].reshape(1, -1, 3)
+    controller(observe(left_only))
+    d = controller.diagnostics
+    assert bool(d["found_left"]) and not bool(d["found_right"])
+    assert float(d["lateral_offset"]) == pytest.approx(0.03, abs=0.01)
+
+
+def test_leaf_blades_in_the_corridor_do_not_move_the_estimate():
+    controller = GeometricRowFollower(GeometricConfig(), make_world("clean"))
+    controller.reset(1, "cpu")
+    leaves = [(0.4 + 0.1 * k, 0.2) for k in range(10)]  # a wall of one-ring returns 0.15 m inside the left row
+    controller(observe(synthetic_scan(0.0, leaves=leaves)))
+    assert float(controller.diagnostics["lateral_offset"]) == pytest.approx(0.0, abs=0.01)
+
+
+def test_drives_straight_rows_and_gaps_in_the_default_world():
+    """Small start offsets, 30 m of straight row, and a field with a third of its plants missing."""
+    world = make_world("default")
+    controller = make_controller("geometric", world)
+    straight = replace(world.field, amplitude=0.0)
+    fields = {"straight": straight, "gaps": replace(straight, gap_prob=0.3)}
+    out = evaluate_fields(controller, world, fields, trials=4, length=30.0, seed=3)
+    for name in fields:
+        assert out[name]["summary"]["success"]["mean"] == 1.0, name
+        assert out[name]["summary"]["rms_lateral"]["mean"] < 0.05, name
