@@ -14,9 +14,9 @@ frame is the footprint centre on the ground, x forward. The model has:
 - a pool of mocap stalks (cylinders) and, when leaves collide, mocap leaves (thin boxes) that
   `croprl.sim2sim.pool` moves to the plants near the robot: only the geometry near the robot is live.
 
-Why the physical details (SPEC.md, measured): without armature the wheel servos chatter at 500 Hz;
-without the per-wheel springs one wheel of the four unloads and the robot turns erratically; sphere
-wheels skid-steer smoothly where cylinders catch on their rims. The cone must be elliptic: MuJoCo's
+The rotor armature, the per-wheel springs and the sphere wheels are what SPEC.md's measured prototype
+needed to behave physically (a statically indeterminate four-wheel base needs compliance to share its
+load; a sphere skids without catching on a rim edge). The cone must be elliptic: MuJoCo's
 pyramidal cone (4 edges along the world's x and y axes) makes friction depend on the heading, and a
 turning robot's yaw rate then swings by +-30 % with every quarter turn, open or closed loop. Mocap bodies,
 not world geoms moved by editing `geom_pos`: MuJoCo precomputes bounding volumes of static geoms and
