@@ -1,4 +1,4 @@
-"""The `croprl` command line: `scan`, `bench`, `train`, `export`, `replay`."""
+"""The `croprl` command line: `scan`, `bench`, `train`, `eval`, `report`, `export`, `replay`."""
 
 from __future__ import annotations
 
@@ -68,6 +68,20 @@ def _replay(args) -> int:
     return run(args)
 
 
+def _eval(args) -> int:
+    from croprl.sweep import evaluate_from_args
+
+    evaluate_from_args(args)
+    return 0
+
+
+def _report(args) -> int:
+    from croprl.report import build
+
+    build(args)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="croprl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -104,6 +118,18 @@ def build_parser() -> argparse.ArgumentParser:
     train = sub.add_parser("train", help="train a policy with rsl-rl PPO (default preset: cpu)")
     add_arguments(train)
     train.set_defaults(run=_train)
+
+    from croprl.sweep import add_arguments as add_eval_arguments
+
+    evaluate = sub.add_parser("eval", help="the paper's Table 3 sweep for a policy or a built-in controller")
+    add_eval_arguments(evaluate)
+    evaluate.set_defaults(run=_eval)
+
+    from croprl.report import add_arguments as add_report_arguments
+
+    report = sub.add_parser("report", help="the paper's experiments as report/REPORT.md with its figures")
+    add_report_arguments(report)
+    report.set_defaults(run=_report)
 
     export = sub.add_parser("export", help="a trained policy as policy.onnx + policy.json, for croprl.deploy")
     export.add_argument("policy", help="run directory or checkpoint (.pt)")

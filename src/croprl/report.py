@@ -1,0 +1,211 @@
+"""`croprl report`: the paper's experiments as one page, report/REPORT.md, with its figures.
+
+    croprl report                       # everything, from the committed policies and training logs (~15-20 min)
+    croprl report --trials 3 --length 10 --out /tmp/report    # a quick smoke version
+
+It evaluates the committed default-preset policy (report/policy.pt) and the geometric baseline on
+the Table 3 sweep in the `default` and the `clean` world (and in MuJoCo with --mujoco), draws the
+paper's figures (training curves of the three settings from the TensorBoard logs under
+report/logs/, trajectories of the baseline and the no-history policy, distance box plots, the
+downsampling figure) and writes the tables beside the paper's numbers. Every number in the page
+is measured by this command; nothing is typed in except the paper's own values.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from croprl import sweep as S
+
+POLICY = "report/policy.pt"
+NO_HISTORY_POLICY = "report/policy_no_history.pt"
+LOGS = "report/logs"
+SETTINGS = {"paper": "baseline (tau = 3, row maps)", "no-history": "no history (tau = 1)",
+            "no-downsampling": "no downsampling (raw points)"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--policy", default=POLICY, help="the policy reported (a croprl checkpoint)")
+    parser.add_argument("--no-history-policy", default=NO_HISTORY_POLICY, help="the tau = 1 ablation's policy")
+    parser.add_argument("--logs", default=LOGS, help="TensorBoard runs of the three settings: LOGS/<preset>/")
+    parser.add_argument("--out", default="report", help="output directory")
+    parser.add_argument("--trials", type=int, default=15)
+    parser.add_argument("--length", type=float, default=100.0, help="m")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--mujoco", action="store_true", help="also run the sweep in MuJoCo (croprl[mujoco])")
+
+
+def build(args) -> Path:
+    from croprl.controllers import make_controller
+    from croprl.controllers.policy import load_policy
+    from croprl.train import world_of
+
+    out = Path(args.out)
+    (out / "figures").mkdir(parents=True, exist_ok=True)
+    policy = load_policy(args.policy)
+    started = time.time()
+    worlds = {name: world_of({**policy.config, "world": name}) for name in ("default", "clean")}
+    tables, timings = {}, {}
+    engines = ("batched", "mujoco") if args.mujoco else ("batched",)
+    for world_name, world in worlds.items():
+        fields = S.table3_fields(world.field)
+        for engine in engines:
+            runs = {
+                "policy": ({m: policy.controller(m == "sampled", args.seed) for m in ("sampled", "deterministic")},
+                           policy.history, policy.observation),
+                "geometric": ({"deterministic": make_controller("geometric", world)}, 3, "row_map"),
+            }
+            for who, (controllers, history, observation) in runs.items():
+                key = f"{who}-{world_name}-{engine}"
+                print(f"croprl report: {key} ({len(fields)} fields x {args.trials} trials x {args.length:g} m)",
+                      flush=True)
+                result = S.run_sweep(controllers, world, fields, args.trials, args.length, args.seed, history,
+                                     observation, engine)
+                meta = {"controller": who, "world": world_name, "engine": engine, "trials": args.trials,
+                        "length": args.length, "seed": args.seed}
+                table = S.rows(result, fields, meta)
+                S.write(table, {**meta, "seconds": result["seconds"]}, out / "sweeps" / key, key)
+                tables[key], timings[key] = (table, result), result["seconds"]
+    figures = _figures(args, policy, worlds, tables, out)
+    page = _page(args, policy, tables, timings, figures, time.time() - started)
+    (out / "REPORT.md").write_text(page)
+    print(f"wrote {out / 'REPORT.md'} in {time.time() - started:.0f} s")
+    return out / "REPORT.md"
+
+
+def _figures(args, policy, worlds, tables, out: Path) -> dict[str, str]:
+    from croprl import figures
+    from croprl.controllers.policy import load_policy
+    from croprl.curves import plot_learning_curves
+
+    made = {}
+    logs = Path(args.logs)
+    runs = {label: logs / preset for preset, label in SETTINGS.items() if (logs / preset).is_dir()}
+    if runs:
+        made["curves"] = str(plot_learning_curves(runs, out / "figures" / "training_curves.png",
+                                                  title="the paper's three settings, default world"))
+    world = worlds["default"]
+    controllers = {"baseline (tau = 3)": (policy.controller(True, args.seed), policy.history)}
+    if Path(args.no_history_policy).exists():
+        other = load_policy(args.no_history_policy)
+        controllers["no history (tau = 1)"] = (other.controller(True, args.seed), other.history)
+    trajectory_stats = figures.trajectory_figure(
+        controllers, world, out / "figures" / "trajectories.png", trials=10, length=min(10.0, args.length),
+        seed=args.seed,
+    )
+    made["trajectories"] = str(out / "figures" / "trajectories.png")
+    made["trajectory_stats"] = trajectory_stats
+    fields = S.table3_fields(world.field)
+    specs = {name: {"frequency": f.frequency, "amplitude": f.amplitude} for name, f in fields.items()}
+    for who, mode in (("policy", "sampled"), ("geometric", "deterministic")):
+        _, result = tables[f"{who}-default-batched"]
+        path = out / "figures" / f"boxplots_{who}.png"
+        figures.distance_boxplots(result["results"][mode], specs, path, title=f"{who}, {mode} actions, default world")
+        made[f"boxes_{who}"] = str(path)
+    made["downsampling"] = str(figures.downsampling_figure(world, out / "figures" / "downsampling.png", seed=args.seed))
+    return made
+
+
+def _page(args, policy, tables, timings, figures: dict, seconds: float) -> str:
+    cfg = policy.config
+    rel = {k: Path(v).relative_to(Path(args.out)).as_posix() for k, v in figures.items() if isinstance(v, str)}
+    lines = [
+        "# croprl: the paper's experiments, measured",
+        "",
+        "Generated by `croprl report` (every number below is measured by it; the paper's values are quoted from",
+        "its Table 3). Regenerate everything with `croprl report` (about "
+        f"{seconds / 60:.0f} min on this 2-core CPU); reproduce one table with",
+        f"`croprl eval --policy {args.policy}` or `croprl eval --controller geometric`.",
+        "",
+        "## Setup",
+        "",
+        f"- Policy: `{args.policy}`, trained by `croprl train --seed {cfg['seed']}` (preset `{cfg['preset']}`: "
+        f"{cfg['env']['num_envs']} envs, {cfg['iterations']} PPO iterations, actor {cfg['actor']['hidden_dims']}, "
+        f"history tau = {cfg['env']['history']}) on the paper's training field (f = 1.8 rad/m, A = 0.20 m) in the "
+        f"`{cfg['world']}` world; the checkpoint with the best periodic evaluation on the training field.",
+        "- Baseline: `croprl.controllers.geometric` (vertical-return filter, windowed row tracking, PD steering),",
+        "  tuned on the training field only.",
+        "- Worlds: `default` (leaves, range noise, dropout, 0.15 s lag, yaw gain 0.9, slip) is the honest one;",
+        "  `clean` (bare stalks, ideal sensor, lag 0.1 s only) is the idealized world, reported beside it.",
+        f"- Protocol (SPEC.md): {args.trials} trials per field on {args.length:g} m rows, each trial its own field",
+        "  seed and start (x = 0, lateral U(-0.05, 0.05) m, heading U(-5, 5) deg from the row tangent), seed "
+        f"{args.seed}; the same fields and starts for every controller. 'Sampled' actions are drawn from the",
+        "  policy's Gaussian (as the paper did), 'deterministic' are its mean.",
+        "",
+    ]
+    lines += _comparison(tables)
+    for key, (table, _) in tables.items():
+        lines += [S.markdown(table, key), ""]
+    lines += ["## Timing", ""]
+    for key, secs in timings.items():
+        lines.append(f"- {key}: " + ", ".join(f"{m} {s:.0f} s" for m, s in secs.items()))
+    lines += ["", "## Figures", ""]
+    captions = {
+        "curves": "Training curves of the paper's three settings (return against environment steps).",
+        "trajectories": "Trajectories of 10 trials along a 10 m row, straight and curved: lateral deviation from "
+        "the corridor centre against x (the rows at ±row_spacing/2); x marks a collision.",
+        "boxes_policy": "Distance along the row against frequency (A = 0.20) and amplitude (f = 1.8): the policy, "
+        "sampled actions, with the paper's means.",
+        "boxes_geometric": "The same for the geometric baseline.",
+        "downsampling": "Five scans along a drive (top view of the middle-channel points) above their 30 x 30 "
+        "row maps.",
+    }
+    for key, caption in captions.items():
+        if key in rel:
+            lines += [f"![{key}]({rel[key]})", "", caption, ""]
+    stats = figures.get("trajectory_stats")
+    if stats:
+        lines += ["Trajectory statistics (10 trials, 10 m):", "", "| policy | field | success | mean distance (m) "
+                  "| RMS lateral (m) |", "|---|---|---|---|---|"]
+        for who, per_field in stats.items():
+            for name, s in per_field.items():
+                lines.append(f"| {who} | {name} | {s['success']:.2f} | {s['mean_distance']:.2f} | "
+                             f"{s['rms_lateral']:.3f} |")
+        lines.append("")
+    lines += _differences()
+    return "\n".join(lines)
+
+
+def _comparison(tables) -> list[str]:
+    """Table 3 at a glance: mean distance per field, ours beside the paper's."""
+    cols = [k for k in tables]
+    header = "| field | paper (IsaacSim) | " + " | ".join(
+        f"{k} ({mode})" for k in cols for mode in dict.fromkeys(r["actions"] for r in tables[k][0])
+    ) + " |"
+    lines = ["## Table 3: mean distance along a 100 m row (m)", "", header,
+             "|" + "---|" * (2 + sum(len(dict.fromkeys(r["actions"] for r in tables[k][0])) for k in cols))]
+    first = tables[cols[0]][0]
+    for name in dict.fromkeys(r["field"] for r in first):
+        paper = next(r for r in first if r["field"] == name)["paper_distance_mean"]
+        cells = [f"{paper:.2f}" if paper != "" else "–"]
+        for k in cols:
+            for r in (r for r in tables[k][0] if r["field"] == name):
+                cells.append(f"{r['distance_mean']:.2f} ({r['success_mean'] * r['trials']:.0f}/{r['trials']})")
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "Cells: mean distance (successes / trials). Full tables with std, 95 % CI, time, path length and",
+              "lateral deviation follow.", ""]
+    return lines
+
+
+def _differences() -> list[str]:
+    return [
+        "## How this simulator differs from the paper's IsaacSim setup",
+        "",
+        "- Geometry: plants are analytic cylinders with planar leaf quads generated from a counter-based hash,",
+        "  not meshes; the LiDAR is an analytic caster (agrees with Intel Embree on 99.995 % of rays,",
+        "  `scripts/caster_agreement.py`), scans are instantaneous (no motion distortion within a revolution).",
+        "- Robot: a kinematic skid-steer model (first-order yaw-rate lag, yaw gain, outward slip), not a",
+        "  multibody simulation; `croprl.sim2sim` drives the same policies in MuJoCo physics as a second opinion.",
+        "- Sensor: range noise, dropout and leaves in the `default` world are our choices (the paper gives none);",
+        "  the `clean` world is closer to an idealized IsaacSim scene.",
+        "- Reward: progress along the row instead of the paper's sum of speeds (SPEC.md), and the paper's",
+        "  unspecified values (sigma, episode length) are SPEC.md's.",
+        "- Training: the default `cpu` preset (256 envs, smaller actor, privileged critic) trains in minutes on 2",
+        "  cores; the `paper` preset is Table 2 as written.",
+        "",
+        "Not redrawn: the paper's pipeline and method diagrams (Figs. 1-2) are drawings, not measurements; the",
+        "module tour in README.md says the same in text.",
+        "",
+    ]

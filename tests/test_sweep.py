@@ -1,0 +1,60 @@
+"""`croprl eval`: the Table 3 sweep, its field lists, its tables and its errors."""
+
+import csv
+
+import pytest
+import torch
+
+from croprl import sweep as S
+from croprl.cli import main
+from croprl.field import FieldConfig
+
+
+def test_table3_is_the_papers_ten_fields_with_their_values():
+    fields = S.table3_fields(FieldConfig())
+    assert len(fields) == 10
+    pairs = {(f.frequency, f.amplitude) for f in fields.values()}
+    assert (2.6, 0.20) in pairs and (1.8, 0.24) in pairs and (0.0, 0.0) in pairs
+    for field in fields.values():
+        assert S.paper_values(field) is not None
+    assert S.paper_values(fields["f=2.4, A=0.20"])[0] == 21.05
+
+
+def test_field_lists_from_the_command_line():
+    fields = S.parse_fields("straight; f=2.0, A=0.2; row_spacing=0.8; gaps=0.2", FieldConfig())
+    assert list(fields) == ["straight", "f=2.0, A=0.2", "row_spacing=0.8", "gaps=0.2"]
+    assert fields["row_spacing=0.8"].row_spacing == 0.8
+    assert fields["gaps=0.2"].gap_prob == 0.2
+    assert S.paper_values(fields["row_spacing=0.8"]) is None  # not a field of the paper's table
+    bad_lists = (("", "empty"), ("q=3", "cannot read"), ("f=fast", "not a number"), ("spacing=-1", "row_spacing"))
+    for bad, message in bad_lists:
+        with pytest.raises(ValueError, match=message):
+            S.parse_fields(bad, FieldConfig())
+
+
+def test_eval_of_the_geometric_controller_writes_csv_markdown_and_config(tmp_path, capsys):
+    out = tmp_path / "sweep"
+    code = main(["eval", "--controller", "geometric", "--fields", "straight; f=2.0,A=0.2", "--trials", "2",
+                 "--length", "3", "--out", str(out)])
+    assert code == 0
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert [r["field"] for r in rows] == ["straight", "f=2.0, A=0.2"]
+    assert float(rows[0]["success_mean"]) == 1.0 and float(rows[0]["distance_mean"]) == pytest.approx(3.0)
+    assert rows[0]["paper_distance_mean"] == "100.0" and rows[1]["paper_distance_mean"] == "44.99"
+    assert {"distance_ci95", "rms_lateral_std", "time_mean", "path_length_mean"} <= set(rows[0])
+    text = (out / "sweep.md").read_text()
+    assert "paper distance (m)" in text and "| straight | 2/2 |" in text
+    assert "sweep took" in capsys.readouterr().out
+
+
+def test_eval_errors_name_what_is_wrong(tmp_path, capsys):
+    assert main(["eval", "--policy", str(tmp_path / "missing.pt")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    foreign = tmp_path / "foreign.pt"
+    torch.save({"weights": torch.zeros(3)}, foreign)
+    assert main(["eval", "--policy", str(foreign)]) == 2
+    assert "not a croprl checkpoint" in capsys.readouterr().err
+    assert main(["eval", "--controller", "geometric", "--fields", " "]) == 2
+    assert "--fields is empty" in capsys.readouterr().err
+    assert main(["eval", "--controller", "autopilot"]) == 2
+    assert "unknown controller" in capsys.readouterr().err
