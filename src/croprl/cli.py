@@ -1,4 +1,4 @@
-"""The `croprl` command line: `scan`, `bench`, `train`, `eval`, `report`, `export`, `replay`."""
+"""The `croprl` command line: `scan`, `bench`, `train`, `eval`, `report`, `export`, `replay`, `play`."""
 
 from __future__ import annotations
 
@@ -82,6 +82,22 @@ def _report(args) -> int:
     return 0
 
 
+def _play(args) -> int:
+    from croprl.play import play
+
+    overrides = {name: getattr(args, name) for name in ("frequency", "amplitude") if getattr(args, name) is not None}
+    play(
+        args.checkpoint,
+        out=args.out,
+        world_name=args.world,
+        field_overrides=overrides,
+        length=args.length,
+        seed=args.seed,
+        sampled=args.sampled,
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="croprl", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
@@ -144,6 +160,17 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("--gif-frames", type=int, default=150, help="at most this many frames in the GIF")
     replay.add_argument("--no-gif", action="store_true", help="write the CSV only")
     replay.set_defaults(run=_replay)
+
+    play = sub.add_parser("play", help="one evaluation episode of a trained policy, rendered as a GIF")
+    play.add_argument("checkpoint", help="run directory or checkpoint (.pt)")
+    play.add_argument("--out", default="play.gif", help="output GIF path")
+    play.add_argument("--length", type=float, default=20.0, help="m, row length of the episode")
+    play.add_argument("--seed", type=int, default=0, help="field, start and action-noise seed")
+    play.add_argument("--sampled", action="store_true", help="sample actions from the policy (default: its mean)")
+    play.add_argument("--world", choices=("default", "clean"), default=None, help="default: the run's world")
+    play.add_argument("--frequency", type=float, default=None, help="rad/m, f of c(x) (default: the run's field)")
+    play.add_argument("--amplitude", type=float, default=None, help="m, A of c(x) (default: the run's field)")
+    play.set_defaults(run=_play)
     return parser
 
 
