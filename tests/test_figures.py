@@ -84,13 +84,12 @@ def test_trajectory_figure_returns_the_evaluation_statistics(checkpoint, tmp_pat
             assert 0.0 <= s["mean_distance"] <= 2.0 and 0.0 <= s["success"] <= 1.0 and s["rms_lateral"] >= 0.0
 
 
-def test_trajectory_figure_takes_custom_fields(tmp_path):
+def test_trajectory_figure_takes_custom_fields_and_loaded_policies(checkpoint, tmp_path):
     world = make_world("clean")
     fields = {"f=2.6": replace(world.field, frequency=2.6)}
-    stats = figures.trajectory_figure(
-        {"s": StraightAhead()}, world, tmp_path / "t.png", trials=1, length=1.0, fields=fields
-    )
-    assert list(stats["s"]) == ["f=2.6"]
+    controllers = {"s": StraightAhead(), "loaded": load_policy(checkpoint)}
+    stats = figures.trajectory_figure(controllers, world, tmp_path / "t.png", trials=1, length=1.0, fields=fields)
+    assert list(stats["s"]) == ["f=2.6"] and list(stats["loaded"]) == ["f=2.6"]
     _assert_png(tmp_path / "t.png", min_width=300)
     with pytest.raises(ValueError):
         figures.trajectory_figure({}, world, tmp_path / "none.png")

@@ -75,7 +75,11 @@ def _field_label(cfg: F.FieldConfig) -> str:
 
 
 def _controller_and_history(value) -> tuple[object, int]:
-    """A controller, a (controller, history) pair, or a controller carrying `history` (default tau = 3)."""
+    """A controller, a (controller, history) pair, a controller carrying `history` (default tau = 3), or a
+    `LoadedPolicy`, which drives with sampled actions: the paper drew its trajectories from the stochastic
+    policies."""
+    if hasattr(value, "controller") and hasattr(value, "actor"):
+        return value.controller(sampled=True), value.history
     if isinstance(value, tuple):
         controller, history = value
         return controller, int(history)
@@ -125,8 +129,9 @@ def trajectory_figure(
     the first trial's field, to show how far the jitter reaches into the corridor. Collisions are
     marked with an x where the robot stopped.
 
-    `controllers` maps a label to a controller, a (controller, history) pair, or a controller with a
-    `history` attribute (tau; default 3). Every controller meets the same fields and starts (`seed`).
+    `controllers` maps a label to a controller, a (controller, history) pair, a controller with a
+    `history` attribute (tau; default 3), or a `croprl.controllers.policy.LoadedPolicy` (sampled
+    actions). Every controller meets the same fields and starts (`seed`).
     Returns {controller label: {field label: {"mean_distance" (m), "rms_lateral" (m), "success"
     (fraction)}}}, from `evaluate_fields`' summaries."""
     if not controllers:

@@ -92,6 +92,12 @@ def _rollout(loaded, world: WorldConfig, length: float, seed: int, sampled: bool
     }
 
 
+def _run_name(checkpoint: Path) -> str:
+    """runs/<run>/checkpoints/best.pt -> "<run>/best.pt": the run is what a reader recognises."""
+    run = checkpoint.parent.parent if checkpoint.parent.name == "checkpoints" else checkpoint.parent
+    return f"{run.name}/{checkpoint.name}"
+
+
 def _footprint(pose: np.ndarray, length: float, width: float) -> np.ndarray:
     x, y, yaw = pose
     c, s = math.cos(yaw), math.sin(yaw)
@@ -228,7 +234,7 @@ def play(
     field_text = (
         f"f={float(episode['params'][0, F.FREQUENCY]):g} rad/m, A={float(episode['params'][0, F.AMPLITUDE]):.2f} m"
     )
-    title = f"{Path(loaded.path).parent.name}/{Path(loaded.path).name}: {field_text} ({world.name} world)"
+    title = f"{_run_name(Path(loaded.path))}: {field_text} ({world.name} world)"
     frames = _render(episode, world, title, length)
     out = Path(out)
     out.parent.mkdir(parents=True, exist_ok=True)
