@@ -23,24 +23,12 @@ import torch
 
 from croprl import field as F
 from croprl.evaluation import evaluate_fields
+from croprl.sweep import PAPER_TABLE3
 from croprl.world import WorldConfig
 
 DPI = 110
 
-# SPEC.md's Table 3 (IsaacSim, 100 m rows, 15 trials): (f rad/m, A m) -> (mean distance m, std distance m,
-# mean time s, std time s).
-PAPER_TABLE3: dict[tuple[float, float], tuple[float, float, float, float]] = {
-    (0.0, 0.0): (100.0, 0.0, 177.49, 0.56),
-    (1.8, 0.20): (83.89, 22.72, 149.16, 40.33),
-    (2.0, 0.20): (44.99, 32.09, 80.31, 56.99),
-    (2.2, 0.20): (36.87, 28.57, 66.19, 50.79),
-    (2.4, 0.20): (21.05, 17.50, 38.26, 31.55),
-    (2.6, 0.20): (9.46, 8.30, 17.41, 15.21),
-    (1.8, 0.21): (56.32, 36.09, 100.63, 64.20),
-    (1.8, 0.22): (38.78, 26.19, 69.29, 46.36),
-    (1.8, 0.23): (34.65, 26.58, 62.26, 47.53),
-    (1.8, 0.24): (19.57, 14.00, 35.67, 25.57),
-}
+# SPEC.md's Table 3 (IsaacSim, 100 m rows, 15 trials), kept in one place: croprl.sweep
 
 
 def _pyplot():

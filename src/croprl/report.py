@@ -22,14 +22,15 @@ from croprl import sweep as S
 POLICY = "report/policy.pt"
 NO_HISTORY_POLICY = "report/policy_no_history.pt"
 LOGS = "report/logs"
-SETTINGS = {"paper": "baseline (tau = 3, row maps)", "no-history": "no history (tau = 1)",
+SETTINGS = {"baseline": "baseline (tau = 3, row maps)", "no-history": "no history (tau = 1)",
             "no-downsampling": "no downsampling (raw points)"}
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--policy", default=POLICY, help="the policy reported (a croprl checkpoint)")
     parser.add_argument("--no-history-policy", default=NO_HISTORY_POLICY, help="the tau = 1 ablation's policy")
-    parser.add_argument("--logs", default=LOGS, help="TensorBoard runs of the three settings: LOGS/<preset>/")
+    parser.add_argument("--logs", default=LOGS, help="TensorBoard runs of the three settings: LOGS/<setting>/ "
+                        "for setting in baseline, no-history, no-downsampling")
     parser.add_argument("--out", default="report", help="output directory")
     parser.add_argument("--trials", type=int, default=15)
     parser.add_argument("--length", type=float, default=100.0, help="m")
@@ -45,6 +46,7 @@ def build(args) -> Path:
     out = Path(args.out)
     (out / "figures").mkdir(parents=True, exist_ok=True)
     policy = load_policy(args.policy)
+    curves = _training_logs(Path(args.logs))  # checked before the long sweeps, not after
     started = time.time()
     worlds = {name: world_of({**policy.config, "world": name}) for name in ("default", "clean")}
     tables, timings = {}, {}
@@ -52,8 +54,12 @@ def build(args) -> Path:
     for world_name, world in worlds.items():
         fields = S.table3_fields(world.field)
         for engine in engines:
+            if engine == "mujoco" and world_name != "default":
+                continue  # MuJoCo's second opinion is on the honest world only (a sweep takes ~11 min)
+            # in MuJoCo the policy's mean actions only: the point there is the physics, not the exploration
+            modes = ("deterministic",) if engine == "mujoco" else ("sampled", "deterministic")
             runs = {
-                "policy": ({m: policy.controller(m == "sampled", args.seed) for m in ("sampled", "deterministic")},
+                "policy": ({m: policy.controller(m == "sampled", args.seed) for m in modes},
                            policy.history, policy.observation),
                 "geometric": ({"deterministic": make_controller("geometric", world)}, 3, "row_map"),
             }
@@ -68,21 +74,29 @@ def build(args) -> Path:
                 table = S.rows(result, fields, meta)
                 S.write(table, {**meta, "seconds": result["seconds"]}, out / "sweeps" / key, key)
                 tables[key], timings[key] = (table, result), result["seconds"]
-    figures = _figures(args, policy, worlds, tables, out)
+    figures = _figures(args, policy, worlds, tables, curves, out)
     page = _page(args, policy, tables, timings, figures, time.time() - started)
     (out / "REPORT.md").write_text(page)
     print(f"wrote {out / 'REPORT.md'} in {time.time() - started:.0f} s")
     return out / "REPORT.md"
 
 
-def _figures(args, policy, worlds, tables, out: Path) -> dict[str, str]:
+def _training_logs(logs: Path) -> dict[str, Path]:
+    """{setting label: its TensorBoard run}, for the settings whose logs exist; unreadable logs are an error."""
+    from croprl.curves import read_scalars
+
+    runs = {label: logs / setting for setting, label in SETTINGS.items() if (logs / setting).is_dir()}
+    for run in runs.values():
+        read_scalars(run)
+    return runs
+
+
+def _figures(args, policy, worlds, tables, runs: dict, out: Path) -> dict[str, str]:
     from croprl import figures
     from croprl.controllers.policy import load_policy
     from croprl.curves import plot_learning_curves
 
     made = {}
-    logs = Path(args.logs)
-    runs = {label: logs / preset for preset, label in SETTINGS.items() if (logs / preset).is_dir()}
     if runs:
         made["curves"] = str(plot_learning_curves(runs, out / "figures" / "training_curves.png",
                                                   title="the paper's three settings, default world"))
@@ -174,7 +188,8 @@ def _comparison(tables) -> list[str]:
     header = "| field | paper (IsaacSim) | " + " | ".join(
         f"{k} ({mode})" for k in cols for mode in dict.fromkeys(r["actions"] for r in tables[k][0])
     ) + " |"
-    lines = ["## Table 3: mean distance along a 100 m row (m)", "", header,
+    length = tables[cols[0]][0][0]["length"]
+    lines = [f"## Table 3: mean distance along a {length:g} m row (m)", "", header,
              "|" + "---|" * (2 + sum(len(dict.fromkeys(r["actions"] for r in tables[k][0])) for k in cols))]
     first = tables[cols[0]][0]
     for name in dict.fromkeys(r["field"] for r in first):

@@ -1,0 +1,32 @@
+"""`croprl report` end to end, on tiny rows with an untrained actor: every section and figure is there."""
+
+from __future__ import annotations
+
+from croprl.cli import main
+from test_figures import checkpoint  # noqa: F401  (the module-scoped untrained-actor fixture)
+
+
+def test_report_has_every_table_and_figure(checkpoint, tmp_path):  # noqa: F811
+    out = tmp_path / "report"
+    code = main(["report", "--policy", str(checkpoint), "--no-history-policy", str(checkpoint), "--logs",
+                 str(tmp_path / "logs"), "--trials", "1", "--length", "2", "--out", str(out)])
+    assert code == 0
+    page = (out / "REPORT.md").read_text()
+    for section in ("## Setup", "## Table 3", "## policy-default-batched", "## geometric-clean-batched",
+                    "## Timing", "## How this simulator differs", "Not redrawn"):
+        assert section in page, section
+    for figure in ("trajectories", "boxplots_policy", "boxplots_geometric", "downsampling"):
+        assert (out / "figures" / f"{figure}.png").is_file(), figure
+        assert f"figures/{figure}.png" in page
+    assert "training_curves.png" not in page  # no training logs: no curves, and nothing pretends otherwise
+    assert (out / "sweeps" / "policy-default-batched" / "sweep.csv").is_file()
+
+
+def test_report_refuses_a_missing_policy(tmp_path, capsys):
+    assert main(["report", "--policy", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "r")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    assert not (tmp_path / "r" / "REPORT.md").exists()
+    empty = tmp_path / "logs" / "baseline"
+    empty.mkdir(parents=True)
+    assert main(["report", "--logs", str(tmp_path / "logs"), "--out", str(tmp_path / "r")]) == 2
+    assert "holds no TensorBoard events" in capsys.readouterr().err  # before any sweep runs
