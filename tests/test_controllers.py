@@ -123,3 +123,22 @@ def test_drives_straight_rows_and_gaps_in_the_default_world():
     for name in fields:
         assert out[name]["summary"]["success"]["mean"] == 1.0, name
         assert out[name]["summary"]["rms_lateral"]["mean"] < 0.05, name
+
+
+def test_a_scan_cast_only_as_far_as_the_controller_reads_is_the_same_where_it_reads():
+    from croprl.env import CropRowEnv, EnvConfig
+    from croprl.evaluation import _sensor_for
+
+    world = make_world("default")
+    controller = make_controller("geometric", world)
+    short = _sensor_for(controller, world)
+    assert short.lidar.max_range < 5.0 <= controller.points_range + 1.5
+    envs = [CropRowEnv(EnvConfig(num_envs=3, world=w, mode="eval", expose_points=True, seed=5)) for w in (world, short)]
+    for env in envs:
+        env.step(torch.zeros(3, 1))
+    assert torch.equal(envs[0].history, envs[1].history)  # the row maps the policy would see
+    full, cut = envs[0].last_points, envs[1].last_points
+    reach = torch.linalg.vector_norm(full, dim=-1)
+    read = reach < controller.points_range
+    assert torch.equal(full[read], cut[read])
+    assert torch.isnan(cut[reach > short.lidar.max_range + 0.05]).all()

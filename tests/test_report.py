@@ -22,11 +22,12 @@ def test_report_has_every_table_and_figure(checkpoint, tmp_path):  # noqa: F811
     assert (out / "sweeps" / "policy-default-batched" / "sweep.csv").is_file()
 
 
-def test_report_refuses_a_missing_policy(tmp_path, capsys):
+def test_report_refuses_a_missing_policy(checkpoint, tmp_path, capsys):  # noqa: F811
     assert main(["report", "--policy", str(tmp_path / "nope.pt"), "--out", str(tmp_path / "r")]) == 2
     assert "does not exist" in capsys.readouterr().err
     assert not (tmp_path / "r" / "REPORT.md").exists()
     empty = tmp_path / "logs" / "baseline"
     empty.mkdir(parents=True)
-    assert main(["report", "--logs", str(tmp_path / "logs"), "--out", str(tmp_path / "r")]) == 2
+    args = ["report", "--policy", str(checkpoint), "--logs", str(tmp_path / "logs"), "--out", str(tmp_path / "r")]
+    assert main(args) == 2
     assert "holds no TensorBoard events" in capsys.readouterr().err  # before any sweep runs

@@ -70,6 +70,7 @@ def evaluate_fields(
     names = list(fields)
     configs = tuple(replace(fields[name], row_length=float(length), seed=None) for name in names)
     needs_points = bool(getattr(controller, "needs_points", False))
+    world = _sensor_for(controller, world)
     env = CropRowEnv(
         EnvConfig(
             num_envs=trials * len(names),
@@ -83,6 +84,16 @@ def evaluate_fields(
             device=device,
         )
     )
+    threads = torch.get_num_threads()
+    # PyTorch's own thread pool fights Numba's kernel threads for 2 cores: one thread is faster here
+    torch.set_num_threads(1)
+    try:
+        return _rollout(env, controller, names, length, record, progress)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _rollout(env: CropRowEnv, controller, names: list[str], length: float, record: bool, progress) -> dict:
     n = env.num_envs
     if hasattr(controller, "reset"):
         controller.reset(n, env.device)
@@ -126,6 +137,23 @@ def evaluate_fields(
             results[name]["params"] = env.params[k :: len(names)].cpu().numpy()
             results[name]["seeds"] = env.seeds[k :: len(names)].cpu().numpy()
     return results
+
+
+def _sensor_for(controller, world: WorldConfig) -> WorldConfig:
+    """A controller that reads raw points only out to `points_range` m gets a scan cast only that far.
+
+    Exact for everything it reads, and for the row map too (its region lies within that range): only
+    returns beyond it, which nobody reads, are dropped. A full 100 m cast with points costs about 4x a
+    4 m one."""
+    reach = getattr(controller, "points_range", None)
+    if reach is None:
+        return world
+    rm = world.row_map
+    roi = math.hypot(max(abs(rm.x_min), abs(rm.x_min + rm.x_length)), max(abs(rm.y_min), abs(rm.y_min + rm.y_length)))
+    limit = max(float(reach), roi + 0.5)
+    if limit >= world.lidar.max_range:
+        return world
+    return replace(world, lidar=replace(world.lidar, max_range=limit))
 
 
 def _observation(env: CropRowEnv, obs) -> Observation:

@@ -93,6 +93,7 @@ class GeometricRowFollower:
         self.row_map_cfg = world.row_map
         self.rings_per_column = len(world.lidar.rings)
         self.needs_points = True
+        self.points_range = cfg.x_max + 1.5  # m: the returns it reads lie within x_max (+ the half width)
         self.num_envs = 0
 
     # -- state --------------------------------------------------------------------------------
@@ -157,23 +158,26 @@ class GeometricRowFollower:
         if observation.points is None:
             raise ValueError("GeometricRowFollower needs raw scans (Observation.points)")
         pts = observation.points.to(self.device)
-        x, y, z = pts.unbind(-1)
-        keep = (x >= cfg.x_min) & (x <= cfg.x_max) & (z >= self.row_map_cfg.z_min) & (z < self.row_map_cfg.z_max)
-        keep &= self._vertical(pts)
-        env, index = keep.nonzero(as_tuple=True)  # NaN compares false: misses drop out here
-        return env, x[env, index].double(), y[env, index].double()
-
-    def _vertical(self, points: torch.Tensor) -> torch.Tensor:
-        """(N, P) mask: returns whose column has `vertical_rings` rings at about the same horizontal range.
-
-        Points are column-major (point m * C + c is column m, c-th ring), as the VLP-16 reports them."""
-        n, p, _ = points.shape
+        n, p, _ = pts.shape
         c = self.rings_per_column
         if p % c:
             raise ValueError(f"a scan of {p} points is not whole columns of {c} rings")
-        reach = torch.linalg.vector_norm(points[..., :2], dim=-1).reshape(n, p // c, c)  # NaN for misses
-        agree = (reach[..., :, None] - reach[..., None, :]).abs() <= self.cfg.vertical_tolerance  # (N, M, C, C)
-        return (agree.sum(-1) >= self.cfg.vertical_rings).reshape(n, p)
+        columns = pts.reshape(n, p // c, c, 3)
+        x, y, z = columns.unbind(-1)  # (N, M, C)
+        near = (x >= cfg.x_min) & (x <= cfg.x_max) & (z >= self.row_map_cfg.z_min) & (z < self.row_map_cfg.z_max)
+        env, column = near.any(-1).nonzero(as_tuple=True)  # only columns with a candidate are tested
+        keep = near[env, column] & self._vertical(columns[env, column])
+        ring_env, ring = keep.nonzero(as_tuple=True)
+        env, column = env[ring_env], column[ring_env]
+        return env, x[env, column, ring].double(), y[env, column, ring].double()
+
+    def _vertical(self, columns: torch.Tensor) -> torch.Tensor:
+        """(K, C) mask of K columns' returns: those with `vertical_rings` rings of their column at about
+        the same horizontal range. A scan is column-major (point m * C + c is column m, c-th ring), as
+        the VLP-16 reports it."""
+        reach = torch.linalg.vector_norm(columns[..., :2], dim=-1)  # (K, C), NaN for misses
+        agree = (reach[:, :, None] - reach[:, None, :]).abs() <= self.cfg.vertical_tolerance  # (K, C, C)
+        return agree.sum(-1) >= self.cfg.vertical_rings
 
     def _fit(self, env, x, y):
         """Track both rows outward through windows along x, then fit the mid-line; returns (left, right) found.
@@ -187,23 +191,28 @@ class GeometricRowFollower:
         zero = torch.zeros_like(self.coef[:, 0])
         y0, slope0, _ = self._line_at(zero + cfg.x_min + cfg.window / 2)
         station_x, station_y, station_w = [], [], []
+        # relative to the predicted mid-line each row stays on its side, however the rows curve
+        rel = y - self._poly(x[:, None], env)[:, 0]
         for side in (+1.0, -1.0):
+            mine = ((side * rel > -cfg.gate) & (side * rel < cfg.half_width)).nonzero().squeeze(1)
+            env_s, x_s, y_s = env[mine], x[mine], y[mine]
             row_y, row_slope = y0 + side * half, slope0.clone()  # the row's line at the current window
             last_x = zero + cfg.x_min + cfg.window / 2
             xs, ys, ws = [], [], []
             for start in starts.tolist():
                 centre = start + cfg.window / 2
                 predicted = row_y + row_slope * (centre - last_x)
-                inside = (x >= start) & (x < start + cfg.window)
-                residual = y - predicted[env] - row_slope[env] * (x - centre)
-                weight = torch.where(inside & (residual.abs() < cfg.gate), _tukey(residual, cfg.tukey_scale), 0.0)
-                total = self._segment_sum(env, weight)
+                inside = ((x_s >= start) & (x_s < start + cfg.window)).nonzero().squeeze(1)
+                e, xi, yi = env_s[inside], x_s[inside], y_s[inside]
+                residual = yi - predicted[e] - row_slope[e] * (xi - centre)
+                weight = torch.where(residual.abs() < cfg.gate, _tukey(residual, cfg.tukey_scale), 0.0)
+                total = self._segment_sum(e, weight)
                 found = total >= cfg.min_points
                 safe = total.clamp_min(1e-9)
                 # the window's evidence sits where its returns are (their weighted mean), not at its centre
-                x_here = torch.where(found, self._segment_sum(env, weight * x) / safe, centre)
+                x_here = torch.where(found, self._segment_sum(e, weight * xi) / safe, centre)
                 y_here = predicted + row_slope * (x_here - centre)
-                y_here = y_here + torch.where(found, self._segment_sum(env, weight * residual) / safe, 0.0)
+                y_here = y_here + torch.where(found, self._segment_sum(e, weight * residual) / safe, 0.0)
                 # the slope follows the found windows, smoothed: one stalk per window is a noisy estimate
                 gap = x_here - last_x
                 measured = (y_here - row_y) / gap.clamp_min(1e-6)
@@ -254,10 +263,11 @@ class GeometricRowFollower:
     def _segment_sum(self, env: torch.Tensor, values: torch.Tensor) -> torch.Tensor:
         return torch.zeros(self.num_envs, dtype=torch.float64, device=self.device).index_add_(0, env, values)
 
-    def _poly(self, x: torch.Tensor) -> torch.Tensor:
-        """The mid-line's y at stations x (N, S)."""
+    def _poly(self, x: torch.Tensor, env: torch.Tensor | None = None) -> torch.Tensor:
+        """The mid-line's y at stations x (N, S), or at (M, S) for the environments `env` (M,)."""
         powers = x[..., None] ** torch.arange(self.cfg.degree + 1, device=self.device)
-        return (powers * self.coef[:, None]).sum(-1)
+        coef = self.coef if env is None else self.coef[env]
+        return (powers * coef[:, None]).sum(-1)
 
     def _line_at(self, x: torch.Tensor):
         """(offset, slope, curvature) of the mid-line at x (N,): y, dy/dx and kappa."""
