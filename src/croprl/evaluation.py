@@ -61,29 +61,7 @@ def evaluate_fields(
     TensorDict to actions. With `record`, each result also holds the poses driven ("poses",
     (steps, trials, 3), NaN once a trial has ended). `progress(fraction, running)` is called now
     and then with the fraction of the time cap simulated and the number of trials still running."""
-    if not fields:
-        raise ValueError("evaluation needs at least one field, got an empty field list")
-    if trials < 1:
-        raise ValueError(f"evaluation needs at least one trial, got {trials}")
-    if not length > 0:
-        raise ValueError(f"evaluation row length must be > 0, got {length}")
-    names = list(fields)
-    configs = tuple(replace(fields[name], row_length=float(length), seed=None) for name in names)
-    needs_points = bool(getattr(controller, "needs_points", False))
-    world = _sensor_for(controller, world)
-    env = CropRowEnv(
-        EnvConfig(
-            num_envs=trials * len(names),
-            world=world,
-            fields=configs,
-            history=history,
-            observation=observation,
-            mode="eval",
-            expose_points=needs_points,
-            seed=seed,
-            device=device,
-        )
-    )
+    env, names = evaluation_env(controller, world, fields, trials, length, seed, history, observation, device)
     threads = torch.get_num_threads()
     # PyTorch's own thread pool fights Numba's kernel threads for 2 cores: one thread is faster here
     torch.set_num_threads(1)
@@ -137,6 +115,36 @@ def _rollout(env: CropRowEnv, controller, names: list[str], length: float, recor
             results[name]["params"] = env.params[k :: len(names)].cpu().numpy()
             results[name]["seeds"] = env.seeds[k :: len(names)].cpu().numpy()
     return results
+
+
+def evaluation_env(
+    controller, world: WorldConfig, fields: dict, trials: int, length: float, seed: int, history: int,
+    observation: str, device: str,
+) -> tuple[CropRowEnv, list[str]]:
+    """The evaluation-mode env holding every trial of every field (any engine starts from it: it draws
+    the fields, seeds, starts and time caps), and the field names in environment order."""
+    if not fields:
+        raise ValueError("evaluation needs at least one field, got an empty field list")
+    if trials < 1:
+        raise ValueError(f"evaluation needs at least one trial, got {trials}")
+    if not length > 0:
+        raise ValueError(f"evaluation row length must be > 0, got {length}")
+    names = list(fields)
+    configs = tuple(replace(fields[name], row_length=float(length), seed=None) for name in names)
+    env = CropRowEnv(
+        EnvConfig(
+            num_envs=trials * len(names),
+            world=_sensor_for(controller, world),
+            fields=configs,
+            history=history,
+            observation=observation,
+            mode="eval",
+            expose_points=bool(getattr(controller, "needs_points", False)),
+            seed=seed,
+            device=device,
+        )
+    )
+    return env, names
 
 
 def _sensor_for(controller, world: WorldConfig) -> WorldConfig:

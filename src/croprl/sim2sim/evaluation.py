@@ -5,14 +5,12 @@
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import replace
 
 import torch
 
 from croprl import field as F
 from croprl.controllers import Observation
-from croprl.env import CropRowEnv, EnvConfig
-from croprl.evaluation import summarize
+from croprl.evaluation import evaluation_env, summarize
 from croprl.sim2sim._mujoco import require_mujoco
 from croprl.sim2sim.model import RobotModelConfig
 from croprl.sim2sim.rollout import MujocoRollout
@@ -43,28 +41,7 @@ def evaluate_fields(
     MuJoCo robot and its embedded controller; `threads` step robots in parallel (MuJoCo releases
     the GIL)."""
     require_mujoco()
-    if not fields:
-        raise ValueError("evaluation needs at least one field, got an empty field list")
-    if trials < 1:
-        raise ValueError(f"evaluation needs at least one trial, got {trials}")
-    if not length > 0:
-        raise ValueError(f"evaluation row length must be > 0, got {length}")
-    names = list(fields)
-    configs = tuple(replace(fields[name], row_length=float(length), seed=None) for name in names)
-    needs_points = bool(getattr(controller, "needs_points", False))
-    env = CropRowEnv(
-        EnvConfig(
-            num_envs=trials * len(names),
-            world=world,
-            fields=configs,
-            history=history,
-            observation=observation,
-            mode="eval",
-            expose_points=needs_points,
-            seed=seed,
-            device=device,
-        )
-    )
+    env, names = evaluation_env(controller, world, fields, trials, length, seed, history, observation, device)
     sim = MujocoRollout(env, model=model, servo=servo, threads=threads)
     # the MuJoCo threads keep the cores busy: PyTorch's own intra-op threads would only contend
     # with them (a policy call took 6x longer with 2 than with 1 on the 2-core machine)
