@@ -165,6 +165,8 @@ def rows(sweep: dict, fields: dict[str, F.FieldConfig], meta: dict) -> list[dict
 def markdown(table: list[dict], title: str) -> str:
     """Markdown tables, one per action mode, a row per field, the paper's columns beside ours."""
     lines = [f"## {title}", ""]
+    if any(float(r["length"]) != 100.0 for r in table):
+        lines += ["(The paper's columns are its 100 m rows; these rows are shorter or longer.)", ""]
     for mode in dict.fromkeys(r["actions"] for r in table):
         lines += [
             f"**{mode} actions**",
