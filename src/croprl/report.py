@@ -157,7 +157,9 @@ def _page(args, policy, tables, timings, figures: dict, seconds: float) -> str:
         lines.append(f"- {key}: " + ", ".join(f"{m} {s:.0f} s" for m, s in secs.items()))
     lines += ["", "## Figures", ""]
     captions = {
-        "curves": "Training curves of the paper's three settings (return against environment steps).",
+        "curves": "Training curves of the paper's three settings (return against environment steps), from the "
+        "TensorBoard logs under report/logs/: not equal budgets (each curve ends where its run ended; raw-point "
+        "training runs at ~40 steps/s on this CPU).",
         "trajectories": "Trajectories of 10 trials along a 10 m row, straight and curved: lateral deviation from "
         "the corridor centre against x (the rows at ±row_spacing/2); x marks a collision.",
         "boxes_policy": "Distance along the row against frequency (A = 0.20) and amplitude (f = 1.8): the policy, "
