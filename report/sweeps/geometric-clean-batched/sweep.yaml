@@ -1,0 +1,8 @@
+controller: geometric
+world: clean
+engine: batched
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 143.74198246002197

@@ -1,0 +1,8 @@
+controller: geometric
+world: default
+engine: batched
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 145.3369162082672

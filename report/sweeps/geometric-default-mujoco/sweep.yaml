@@ -1,0 +1,8 @@
+controller: geometric
+world: default
+engine: mujoco
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 540.1198427677155
