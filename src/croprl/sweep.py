@@ -133,7 +133,7 @@ def run_sweep(
         last = [-1.0]
 
         def progress(fraction, running, mode=mode, start=start, last=last):
-            if fraction - last[0] >= 0.1:
+            if fraction - last[0] >= 0.0999:  # every ~10 % (fractions step by 1/20 of the cap)
                 last[0] = fraction
                 print(f"  {mode}: {100 * fraction:3.0f} % of the time cap, {running} trials running, "
                       f"{time.time() - start:5.0f} s", flush=True)
