@@ -73,48 +73,66 @@ def evaluate_fields(
 
 def _rollout(env: CropRowEnv, controller, names: list[str], length: float, record: bool, progress) -> dict:
     n = env.num_envs
-    if hasattr(controller, "reset"):
+    is_controller = hasattr(controller, "reset")
+    if is_controller:
         controller.reset(n, env.device)
     obs = env.get_observations()
-    sum_sq = torch.zeros(n, dtype=torch.float64)
-    max_dev = torch.zeros(n, dtype=torch.float64)
-    samples = torch.zeros(n, dtype=torch.float64)
-    poses = [env.pose.cpu().clone()] if record else None
+    log = TrialLog(env.params, env.pose, record)
     cap, step, report_every = int(env.time_cap.max()), 0, max(1, int(env.time_cap.max()) // 20)
     while not bool(env.finished.all()):
         active = (~env.finished).cpu()
         with torch.inference_mode():
-            actions = controller(_observation(env, obs) if hasattr(controller, "reset") else obs)
+            actions = controller(observation_of(env, obs) if is_controller else obs)
         obs, _, _, _ = env.step(actions)
         step += 1
-        pose = env.pose.cpu()
-        x, y = pose[:, 0], pose[:, 1]
-        a, f = env.params[:, F.AMPLITUDE].cpu(), env.params[:, F.FREQUENCY].cpu()
-        deviation = (y - a * torch.sin(f * x)).abs()
-        sum_sq += torch.where(active, deviation**2, 0.0)
-        max_dev = torch.where(active, torch.maximum(max_dev, deviation), max_dev)
-        samples += active.double()
-        if record:
-            poses.append(torch.where(active[:, None], pose, float("nan")))
+        log.step(env.pose, active)
         if progress is not None and step % report_every == 0:
             progress(step / cap, int((~env.finished).sum()))
-    per_env = {
-        "success": env.success.cpu().numpy(),
-        "distance": env.pose[:, 0].clamp(0.0, length).cpu().numpy(),
-        "path_length": env.path_length.cpu().numpy(),
-        "time": (env.episode_length_buf.double() * env.dt).cpu().numpy(),
-        "rms_lateral": torch.sqrt(sum_sq / samples.clamp_min(1)).numpy(),
-        "max_lateral": max_dev.numpy(),
-    }
-    results = {}
-    for k, name in enumerate(names):
-        trial = {key: values[k :: len(names)] for key, values in per_env.items()}
-        results[name] = {"trials": trial, "summary": summarize(trial)}
-        if record:
-            results[name]["poses"] = torch.stack(poses)[:, k :: len(names)].numpy()
-            results[name]["params"] = env.params[k :: len(names)].cpu().numpy()
-            results[name]["seeds"] = env.seeds[k :: len(names)].cpu().numpy()
-    return results
+    return log.results(env, names, length, env.success, env.pose, env.path_length, env.episode_length_buf)
+
+
+class TrialLog:
+    """Each trial's lateral deviation (and, with `record`, its poses), step by step: the same
+    bookkeeping for every engine."""
+
+    def __init__(self, params: torch.Tensor, pose: torch.Tensor, record: bool):
+        n = params.shape[0]
+        self.a, self.f = params[:, F.AMPLITUDE].cpu(), params[:, F.FREQUENCY].cpu()
+        self.sum_sq = torch.zeros(n, dtype=torch.float64)
+        self.max_dev = torch.zeros(n, dtype=torch.float64)
+        self.samples = torch.zeros(n, dtype=torch.float64)
+        self.poses = [pose.cpu().clone()] if record else None
+
+    def step(self, pose: torch.Tensor, active: torch.Tensor) -> None:
+        """After a step: `pose` (N, 3) now, `active` (N,) the trials that were running during it."""
+        pose, active = pose.cpu(), active.cpu()
+        deviation = (pose[:, 1] - self.a * torch.sin(self.f * pose[:, 0])).abs()
+        self.sum_sq += torch.where(active, deviation**2, 0.0)
+        self.max_dev = torch.where(active, torch.maximum(self.max_dev, deviation), self.max_dev)
+        self.samples += active.double()
+        if self.poses is not None:
+            self.poses.append(torch.where(active[:, None], pose, float("nan")))
+
+    def results(self, env: CropRowEnv, names, length, success, pose, path_length, steps) -> dict[str, dict]:
+        """{field name: {"trials", "summary"} (+ "poses", "params", "seeds")}; trial t of field k is
+        environment t * len(names) + k."""
+        per_env = {
+            "success": success.cpu().numpy(),
+            "distance": pose[:, 0].clamp(0.0, length).cpu().numpy(),
+            "path_length": path_length.cpu().numpy(),
+            "time": (steps.double() * env.dt).cpu().numpy(),
+            "rms_lateral": torch.sqrt(self.sum_sq / self.samples.clamp_min(1)).numpy(),
+            "max_lateral": self.max_dev.numpy(),
+        }
+        results = {}
+        for k, name in enumerate(names):
+            trial = {key: values[k :: len(names)] for key, values in per_env.items()}
+            results[name] = {"trials": trial, "summary": summarize(trial)}
+            if self.poses is not None:
+                results[name]["poses"] = torch.stack(self.poses)[:, k :: len(names)].numpy()
+                results[name]["params"] = env.params[k :: len(names)].cpu().numpy()
+                results[name]["seeds"] = env.seeds[k :: len(names)].cpu().numpy()
+        return results
 
 
 def evaluation_env(
@@ -164,7 +182,8 @@ def _sensor_for(controller, world: WorldConfig) -> WorldConfig:
     return replace(world, lidar=replace(world.lidar, max_range=limit))
 
 
-def _observation(env: CropRowEnv, obs) -> Observation:
+def observation_of(env: CropRowEnv, obs) -> Observation:
+    """What a controller is handed: the env's observation and its row maps and raw scan."""
     return Observation(
         policy=obs,
         row_maps=env.history if env.cfg.observation == "row_map" else None,

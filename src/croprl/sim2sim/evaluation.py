@@ -9,8 +9,7 @@ from collections.abc import Callable
 import torch
 
 from croprl import field as F
-from croprl.controllers import Observation
-from croprl.evaluation import evaluation_env, summarize
+from croprl.evaluation import TrialLog, evaluation_env, observation_of
 from croprl.sim2sim._mujoco import require_mujoco
 from croprl.sim2sim.model import RobotModelConfig
 from croprl.sim2sim.rollout import MujocoRollout
@@ -59,54 +58,17 @@ def _run(controller, sim: MujocoRollout, names: list[str], length: float, record
     is_controller = hasattr(controller, "reset")
     if is_controller:
         controller.reset(n, env.device)
-    a, f = env.params[:, F.AMPLITUDE].cpu(), env.params[:, F.FREQUENCY].cpu()
-    sum_sq = torch.zeros(n, dtype=torch.float64)
-    max_dev = torch.zeros(n, dtype=torch.float64)
-    samples = torch.zeros(n, dtype=torch.float64)
-    poses = [sim.pose.clone()] if record else None
+    log = TrialLog(env.params, sim.pose, record)
     cap, step = int(sim.time_cap.max()), 0
     report_every = max(1, cap // 20)
     while not bool(sim.finished.all()):
         active = ~sim.finished
         obs = sim.observations()
         with torch.inference_mode():
-            actions = controller(_observation(sim, obs) if is_controller else obs)
+            actions = controller(observation_of(env, obs) if is_controller else obs)
         sim.step(actions)
         step += 1
-        x, y = sim.pose[:, 0], sim.pose[:, 1]
-        deviation = (y - a * torch.sin(f * x)).abs()
-        sum_sq += torch.where(active, deviation**2, 0.0)
-        max_dev = torch.where(active, torch.maximum(max_dev, deviation), max_dev)
-        samples += active.double()
-        if record:
-            poses.append(torch.where(active[:, None], sim.pose, float("nan")))
+        log.step(sim.pose, active)
         if progress is not None and step % report_every == 0:
             progress(step / cap, int((~sim.finished).sum()))
-    per_env = {
-        "success": sim.success.numpy(),
-        "distance": sim.pose[:, 0].clamp(0.0, length).numpy(),
-        "path_length": sim.path_length.numpy(),
-        "time": (sim.episode_length_buf.double() * sim.dt).numpy(),
-        "rms_lateral": torch.sqrt(sum_sq / samples.clamp_min(1)).numpy(),
-        "max_lateral": max_dev.numpy(),
-    }
-    results = {}
-    for k, name in enumerate(names):
-        trial = {key: values[k :: len(names)] for key, values in per_env.items()}
-        results[name] = {"trials": trial, "summary": summarize(trial)}
-        if record:
-            results[name]["poses"] = torch.stack(poses)[:, k :: len(names)].numpy()
-            results[name]["params"] = env.params[k :: len(names)].cpu().numpy()
-            results[name]["seeds"] = env.seeds[k :: len(names)].cpu().numpy()
-    return results
-
-
-def _observation(sim: MujocoRollout, obs) -> Observation:
-    env = sim.env
-    return Observation(
-        policy=obs,
-        row_maps=env.history if env.cfg.observation == "row_map" else None,
-        points=env.last_points,
-        ring=env.lidar.ring if env.last_points is not None else None,
-        dt=env.dt,
-    )
+    return log.results(env, names, length, sim.success, sim.pose, sim.path_length, sim.episode_length_buf)
