@@ -56,6 +56,7 @@ class GeometricConfig:
     min_windows: int = 2  # windows a row needs to count as found
     max_jump: float = 0.25  # m, the most the mid-line may move between scans (at x = 0, 0.5, 1 m)
     max_heading: float = 0.7  # rad, the largest believable angle between robot and row
+    max_rejections: int = 3  # consecutive rejected fits after which the evidence wins over the prediction
     hold_time: float = 1.0  # s, how long a lost estimate is held before the controller gives up
     law: str = "pd"  # "pd" or "pursuit"
     preview: float = 1.0  # x (lag + control period) of travel: where "pd" reads the mid-line
@@ -107,6 +108,7 @@ class GeometricRowFollower:
         self.omega_est = z.clone()  # what the platform is doing after its lag (odometry model)
         self.hold_age = z.clone()  # s since a row was last seen
         self.tracking = torch.zeros(num_envs, dtype=torch.bool, device=self.device)  # a line is held
+        self.rejections = torch.zeros(num_envs, dtype=torch.long, device=self.device)  # fits rejected in a row
         self.diagnostics: dict[str, torch.Tensor] = {}
 
     def __call__(self, observation: Observation) -> torch.Tensor:
@@ -240,7 +242,13 @@ class GeometricRowFollower:
         probe = torch.tensor([0.0, 0.5, 1.0], dtype=torch.float64, device=self.device)
         powers = probe[:, None] ** torch.arange(cfg.degree + 1, device=self.device)
         jump = ((coef - self.coef) @ powers.T).abs().amax(1)
-        plausible = ((jump < cfg.max_jump) | ~self.tracking) & (coef[:, 1].abs() < math.tan(cfg.max_heading))
+        # ...unless the evidence has disagreed with the prediction for `max_rejections` scans running:
+        # then it is the prediction that is wrong (a drifted heading), and the fit is taken
+        trusted = ~self.tracking | (self.rejections >= cfg.max_rejections)
+        sane = coef[:, 1].abs() < math.tan(cfg.max_heading)
+        plausible = ((jump < cfg.max_jump) | trusted) & sane
+        rejected = (found_left | found_right) & sane & ~plausible
+        self.rejections = torch.where(rejected, self.rejections + 1, torch.zeros_like(self.rejections))
         found_left, found_right = found_left & plausible, found_right & plausible
         seen = found_left | found_right
         self.coef = torch.where(seen[:, None], coef, self.coef)
