@@ -142,3 +142,29 @@ def test_a_scan_cast_only_as_far_as_the_controller_reads_is_the_same_where_it_re
     read = reach < controller.points_range
     assert torch.equal(full[read], cut[read])
     assert torch.isnan(cut[reach > short.lidar.max_range + 0.05]).all()
+
+
+def test_a_held_line_averages_noisy_scans_and_gives_way_to_persistent_evidence():
+    world = make_world("clean")
+    spread = {}
+    for gain in (1.0, 0.5):
+        controller = GeometricRowFollower(GeometricConfig(update_gain=gain), world)
+        controller.reset(1, "cpu")
+        offsets = []
+        for k in range(8):  # scans whose rows seem to jump +-3 cm about the true centre
+            controller(observe(synthetic_scan(0.0, offset=0.03 * (-1) ** k)))
+            offsets.append(float(controller.diagnostics["lateral_offset"]))
+        spread[gain] = max(offsets[2:]) - min(offsets[2:])
+    assert spread[0.5] < 0.6 * spread[1.0]
+    # a fit that turns the line by more than max_jump is rejected... until it has persisted for
+    # max_rejections scans: then the held line is what is wrong
+    controller = GeometricRowFollower(GeometricConfig(update_gain=1.0, max_rejections=3), world)
+    controller.reset(1, "cpu")
+    controller(observe(synthetic_scan(0.0)))
+    seen = []
+    for _ in range(4):
+        controller(observe(synthetic_scan(0.3)))  # 0.31 m off the held line 1 m ahead
+        seen.append(float(controller.diagnostics["heading_error"]))
+    assert seen[:3] == pytest.approx([0.0] * 3, abs=0.01) and seen[3] == pytest.approx(0.3, abs=0.01)
+    with pytest.raises(ValueError, match="update_gain"):
+        GeometricConfig(update_gain=0.0)

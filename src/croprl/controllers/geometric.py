@@ -16,7 +16,9 @@ Each step, batched over environments:
    searched around the line extrapolated from the ones before, with Tukey weights; the mid-line
    polynomial is fitted through both rows' window positions. A fit that jumps further than a row
    can move in one control period, or that locked onto a neighbouring corridor, is rejected or
-   moved back;
+   moved back (unless fits have disagreed with the prediction `max_rejections` scans running: then
+   the prediction has drifted, and the fit is taken); an accepted fit corrects the held line by
+   `update_gain` of the difference, averaging out the noise of single scans;
 4. steering, clipped to omega_max: "pd" takes the mid-line's curvature, heading and offset at a
    preview point (where the robot will be once the platform's first-order lag has caught up) and
    commands omega = v kappa + k_heading heading + k_offset offset; "pursuit" is pure pursuit to the
@@ -57,6 +59,7 @@ class GeometricConfig:
     max_jump: float = 0.25  # m, the most the mid-line may move between scans (at x = 0, 0.5, 1 m)
     max_heading: float = 0.7  # rad, the largest believable angle between robot and row
     max_rejections: int = 3  # consecutive rejected fits after which the evidence wins over the prediction
+    update_gain: float = 0.5  # of a new fit against the prediction: 1 replaces it, less averages scans' noise
     hold_time: float = 1.0  # s, how long a lost estimate is held before the controller gives up
     law: str = "pd"  # "pd" or "pursuit"
     preview: float = 1.0  # x (lag + control period) of travel: where "pd" reads the mid-line
@@ -80,6 +83,10 @@ class GeometricConfig:
                 f"GeometricConfig needs 0 < window_step <= window <= x_max - x_min, got {self.window_step}, "
                 f"{self.window}, {self.x_max - self.x_min:g}"
             )
+        if not 0 < self.update_gain <= 1:
+            raise ValueError(f"GeometricConfig.update_gain must be in (0, 1], got {self.update_gain}")
+        if self.max_rejections < 1:
+            raise ValueError(f"GeometricConfig.max_rejections must be >= 1, got {self.max_rejections}")
         for name in ("hold_time", "preview", "k_heading", "k_offset", "ridge", "min_points"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"GeometricConfig.{name} must be >= 0, got {getattr(self, name)}")
@@ -251,7 +258,10 @@ class GeometricRowFollower:
         self.rejections = torch.where(rejected, self.rejections + 1, torch.zeros_like(self.rejections))
         found_left, found_right = found_left & plausible, found_right & plausible
         seen = found_left | found_right
-        self.coef = torch.where(seen[:, None], coef, self.coef)
+        # a held line is corrected toward the new fit, not replaced: one scan's few stalks per window
+        # give a noisy heading (0.05-0.1 rad on a straight row), and the lag turns that into weaving
+        gain = torch.where(self.tracking, self.cfg.update_gain, 1.0)[:, None]
+        self.coef = torch.where(seen[:, None], self.coef + gain * (coef - self.coef), self.coef)
         self.tracking |= seen
         return found_left, found_right
 
