@@ -31,3 +31,16 @@ def test_report_refuses_a_missing_policy(checkpoint, tmp_path, capsys):  # noqa:
     args = ["report", "--policy", str(checkpoint), "--logs", str(tmp_path / "logs"), "--out", str(tmp_path / "r")]
     assert main(args) == 2
     assert "holds no TensorBoard events" in capsys.readouterr().err  # before any sweep runs
+
+
+def test_the_curves_caption_says_whether_the_budgets_are_equal(tmp_path):
+    from torch.utils.tensorboard import SummaryWriter
+
+    from croprl.report import _budgets
+
+    for setting, steps in (("baseline", 3), ("no-history", 3), ("no-downsampling", 1)):
+        with SummaryWriter(tmp_path / setting) as writer:
+            for k in range(1, steps + 1):
+                writer.add_scalar("train/mean_return", float(k), k * 6144)
+    runs = {name: tmp_path / name for name in ("baseline", "no-history", "no-downsampling")}
+    assert _budgets(runs) == {"baseline": 18432, "no-history": 18432, "no-downsampling": 6144}

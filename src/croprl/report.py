@@ -23,7 +23,7 @@ POLICY = "report/policy.pt"
 NO_HISTORY_POLICY = "report/policy_no_history.pt"
 LOGS = "report/logs"
 SETTINGS = {"baseline": "baseline (tau = 3, row maps)", "no-history": "no history (tau = 1)",
-            "no-downsampling": "no downsampling (raw points)"}
+            "no-downsampling": "no downsampling (raw points)"}  # report/logs/<setting>: the `paper` preset's runs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -91,6 +91,14 @@ def _training_logs(logs: Path) -> dict[str, Path]:
     return runs
 
 
+def _budgets(runs: dict) -> dict[str, int]:
+    """{setting label: the environment steps its run logged}: whether the curves are equal budgets."""
+    from croprl.curves import read_scalars
+
+    return {label: max((max(steps) for steps, _ in read_scalars(run).values() if steps), default=0)
+            for label, run in runs.items()}
+
+
 def _figures(args, policy, worlds, tables, runs: dict, out: Path) -> dict[str, str]:
     from croprl import figures
     from croprl.controllers.policy import load_policy
@@ -100,6 +108,7 @@ def _figures(args, policy, worlds, tables, runs: dict, out: Path) -> dict[str, s
     if runs:
         made["curves"] = str(plot_learning_curves(runs, out / "figures" / "training_curves.png",
                                                   title="the paper's three settings, default world"))
+        made["budgets"] = _budgets(runs)
     world = worlds["default"]
     controllers = {"baseline (tau = 3)": (policy.controller(True, args.seed), policy.history)}
     if Path(args.no_history_policy).exists():
@@ -156,10 +165,14 @@ def _page(args, policy, tables, timings, figures: dict, seconds: float) -> str:
     for key, secs in timings.items():
         lines.append(f"- {key}: " + ", ".join(f"{m} {s:.0f} s" for m, s in secs.items()))
     lines += ["", "## Figures", ""]
+    budgets = figures.get("budgets") or {}
+    if len(set(budgets.values())) == 1:
+        budget = f"equal budgets of {next(iter(budgets.values())):,} environment steps each"
+    else:
+        budget = "not equal budgets: " + ", ".join(f"{label} {steps:,} steps" for label, steps in budgets.items())
     captions = {
-        "curves": "Training curves of the paper's three settings (return against environment steps), from the "
-        "TensorBoard logs under report/logs/: not equal budgets (each curve ends where its run ended; raw-point "
-        "training runs at ~40 steps/s on this CPU).",
+        "curves": "Training curves of the paper's three settings (return, training distance and periodic "
+        f"evaluation against environment steps), from the TensorBoard logs under report/logs/: {budget}.",
         "trajectories": "Trajectories of 10 trials along a 10 m row, straight and curved: lateral deviation from "
         "the corridor centre against x (the rows at ±row_spacing/2); x marks a collision.",
         "boxes_policy": "Distance along the row against frequency (A = 0.20) and amplitude (f = 1.8): the policy, "
