@@ -309,7 +309,10 @@ def _cast_one(e, params, seeds, poses, box, limits, rays, lidar_scalars, noise_k
             py = -s * (x - sx) + c * (y - sy)
             if px + reach < box[0] or px - reach > box[1] or py + reach < box[2] or py - reach > box[3]:
                 continue
-            _splat_stalk(depth, px, py, radius, height - mount_z, tan_el, cos_az, sin_az, inv_dtheta)
+            # A hit is nearer than the ray's exit from the box, so inside the box: a stalk (or leaf)
+            # that does not reach into the box cannot be hit, and skipping it is exact.
+            if not (px + radius < box[0] or px - radius > box[1] or py + radius < box[2] or py - radius > box[3]):
+                _splat_stalk(depth, px, py, radius, height - mount_z, tan_el, cos_az, sin_az, inv_dtheta)
             # the channels' height band at the farthest any leaf of this plant can be
             far = math.sqrt(px * px + py * py) + reach
             band_lo, band_hi = far * min(tan_el[0], 0.0), far * max(tan_el[-1], 0.0)
@@ -319,12 +322,15 @@ def _cast_one(e, params, seeds, poses, box, limits, rays, lidar_scalars, noise_k
                     continue
                 ca, sa = math.cos(azimuth - yaw), math.sin(azimuth - yaw)
                 ax, ay = px + radius * ca, py + radius * sa
+                bx, by = ax + length * ca, ay + length * sa
+                if max(ax, bx) < box[0] or min(ax, bx) > box[1] or max(ay, by) < box[2] or min(ay, by) > box[3]:
+                    continue
                 _splat_leaf(
                     depth,
                     ax,
                     ay,
-                    ax + length * ca,
-                    ay + length * sa,
+                    bx,
+                    by,
                     base - mount_z,
                     base - droop - mount_z,
                     width,
