@@ -207,15 +207,24 @@ def _splat_leaf(depth, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, 
     d_min = math.hypot(ax + s_near * dx, ay + s_near * dy)
     d_max = math.sqrt(max(ax * ax + ay * ay, bx * bx + by * by))
     z_lo, z_hi = min(z_a, z_b), max(z_a, z_b) + width
+    # ...and, the lower edge being z_a - s (z_a - z_b) at s along a-b, channel k can only hit where
+    # z_a - s droop <= hi_k and z_a - s droop + width >= lo_k: a drooping leaf is cast only over
+    # the part [s_lo, s_hi] of its length that some channel can reach
+    droop = z_a - z_b
+    s_lo, s_hi = (1.0, 0.0) if droop > 0.0 else (0.0, 1.0)
     mask = 0
     for k in range(tan_el.shape[0]):
         lo_k, hi_k = min(d_min * tan_el[k], d_max * tan_el[k]), max(d_min * tan_el[k], d_max * tan_el[k])
         if hi_k >= z_lo and lo_k <= z_hi:
             mask |= 1 << k
-    if mask == 0:
+            if droop > 0.0:
+                s_lo = min(s_lo, (z_a - hi_k) / droop)
+                s_hi = max(s_hi, (z_a + width - lo_k) / droop)
+    s_lo, s_hi = max(s_lo, 0.0), min(s_hi, 1.0)
+    if mask == 0 or s_lo > s_hi:
         return
-    phi_a = _fast_atan2(ay, ax)
-    dphi = _fast_atan2(by, bx) - phi_a
+    phi_a = _fast_atan2(ay + s_lo * dy, ax + s_lo * dx)
+    dphi = _fast_atan2(ay + s_hi * dy, ax + s_hi * dx) - phi_a
     if dphi > math.pi:
         dphi -= 2.0 * math.pi
     elif dphi < -math.pi:
