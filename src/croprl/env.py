@@ -187,8 +187,19 @@ class CropRowEnv(VecEnv):
             self.history[ids] = frame[:, None].expand(-1, self.cfg.history, *self._frame_shape)
         return self._observations()
 
-    @torch.inference_mode()
     def step(self, actions: torch.Tensor):
+        # The step's PyTorch work is many small ops between compiled kernels that already use every
+        # core: a second PyTorch thread only contends for them (up to 1.6x slower on a loaded 2-core
+        # machine, docs/simulator.md). The caller's setting is restored for its own work.
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)
+        try:
+            return self._step(actions)
+        finally:
+            torch.set_num_threads(threads)
+
+    @torch.inference_mode()
+    def _step(self, actions: torch.Tensor):
         omega_cmd = self._apply_action(actions)
         active = ~self.finished if self._freezes else None
         x_before = self.pose[:, 0].clone()
