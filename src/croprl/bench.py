@@ -124,7 +124,8 @@ def full_scan_rate(num_envs: int = 64) -> float:
 def run(sizes=(256, 1024, 4096), as_json: bool = False, steps: int | None = None, peer_envs: int = 1024) -> dict:
     torch.set_num_threads(2)
     out = print if not as_json else (lambda *a, **k: print(*a, file=sys.stderr, **k))
-    out(f"croprl bench: default world, fields straight + f=2.6 rad/m, {os.cpu_count()} CPUs, torch threads 2")
+    out(f"croprl bench: default world, fields straight + f=2.6 rad/m, {os.cpu_count()} CPUs, "
+        "Numba kernel threads 2, PyTorch threads 2 (the env step holds PyTorch to 1 of them)")
     result = {"env_steps_per_s": {}, "reset_fraction": {}, "peak_rss_mb": {}}
     env_peer = None
     for n in sizes:
