@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 143.74198246002197
+  deterministic: 145.03278017044067

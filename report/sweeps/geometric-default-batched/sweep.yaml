@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 145.3369162082672
+  deterministic: 184.75399684906006

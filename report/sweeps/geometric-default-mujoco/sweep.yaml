@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 540.1198427677155
+  deterministic: 596.5736327171326

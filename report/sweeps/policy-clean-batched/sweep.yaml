@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 32.86279249191284
-  deterministic: 33.47443103790283
+  sampled: 33.46489930152893
+  deterministic: 35.140053033828735

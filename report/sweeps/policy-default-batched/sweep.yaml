@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 60.105982303619385
-  deterministic: 52.98570513725281
+  sampled: 42.66044998168945
+  deterministic: 51.02802801132202

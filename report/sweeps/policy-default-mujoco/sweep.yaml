@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 552.9618880748749
+  deterministic: 504.7344262599945
