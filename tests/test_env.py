@@ -336,3 +336,12 @@ def test_invalid_env_config_raises_naming_the_field(kwargs, name):
     """An impossible environment config is refused before any simulation, naming the field."""
     with pytest.raises(ValueError, match=name):
         EnvConfig(**kwargs)
+
+
+def test_a_step_holds_pytorch_to_one_thread_and_gives_the_callers_setting_back():
+    from croprl._threads import torch_threads
+
+    env = CropRowEnv(num_envs=2, seed=0)
+    with torch_threads(2):
+        env.step(torch.zeros(2, 1))
+        assert torch.get_num_threads() == 2

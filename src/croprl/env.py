@@ -32,6 +32,7 @@ from tensordict import TensorDict
 
 from croprl import field as F
 from croprl import robot as R
+from croprl._threads import torch_threads
 from croprl.hashing import torch_combine, torch_lowbias32
 from croprl.lidar import Lidar
 from croprl.world import WorldConfig, make_world
@@ -188,15 +189,10 @@ class CropRowEnv(VecEnv):
         return self._observations()
 
     def step(self, actions: torch.Tensor):
-        # The step's PyTorch work is many small ops between compiled kernels that already use every
-        # core: a second PyTorch thread only contends for them (up to 1.6x slower on a loaded 2-core
-        # machine, docs/simulator.md). The caller's setting is restored for its own work.
-        threads = torch.get_num_threads()
-        torch.set_num_threads(1)
-        try:
+        # the step's PyTorch work is many small ops between kernels that already use every core: a
+        # second PyTorch thread made it up to 1.6x slower on a loaded 2-core machine
+        with torch_threads(1):
             return self._step(actions)
-        finally:
-            torch.set_num_threads(threads)
 
     @torch.inference_mode()
     def _step(self, actions: torch.Tensor):

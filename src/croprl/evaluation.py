@@ -16,6 +16,7 @@ import numpy as np
 import torch
 
 from croprl import field as F
+from croprl._threads import torch_threads
 from croprl.controllers import Observation
 from croprl.env import CropRowEnv, EnvConfig
 from croprl.world import WorldConfig
@@ -62,13 +63,9 @@ def evaluate_fields(
     (steps, trials, 3), NaN once a trial has ended). `progress(fraction, running)` is called now
     and then with the fraction of the time cap simulated and the number of trials still running."""
     env, names = evaluation_env(controller, world, fields, trials, length, seed, history, observation, device)
-    threads = torch.get_num_threads()
-    # PyTorch's own thread pool fights Numba's kernel threads for 2 cores: one thread is faster here
-    torch.set_num_threads(1)
-    try:
+    # the controller's ops too run between Numba kernels that use every core
+    with torch_threads(1):
         return _rollout(env, controller, names, length, record, progress)
-    finally:
-        torch.set_num_threads(threads)
 
 
 def _rollout(env: CropRowEnv, controller, names: list[str], length: float, record: bool, progress) -> dict:

@@ -9,6 +9,7 @@ from collections.abc import Callable
 import torch
 
 from croprl import field as F
+from croprl._threads import torch_threads
 from croprl.evaluation import TrialLog, evaluation_env, observation_of
 from croprl.sim2sim._mujoco import require_mujoco
 from croprl.sim2sim.model import RobotModelConfig
@@ -42,14 +43,11 @@ def evaluate_fields(
     require_mujoco()
     env, names = evaluation_env(controller, world, fields, trials, length, seed, history, observation, device)
     sim = MujocoRollout(env, model=model, servo=servo, threads=threads)
-    # the MuJoCo threads keep the cores busy: PyTorch's own intra-op threads would only contend
-    # with them (a policy call took 6x longer with 2 than with 1 on the 2-core machine)
-    torch_threads = torch.get_num_threads()
-    torch.set_num_threads(1)
+    # the MuJoCo threads keep the cores busy (a policy call took 6x longer with 2 PyTorch threads)
     try:
-        return _run(controller, sim, names, length, record, progress)
+        with torch_threads(1):
+            return _run(controller, sim, names, length, record, progress)
     finally:
-        torch.set_num_threads(torch_threads)
         sim.close()
 
 
