@@ -1,0 +1,65 @@
+"""CPU time of the LiDAR kernel for the bench's 1024 scans, this tree against another checkout's.
+
+    .venv/bin/python scripts/kernel_cpu.py                 # this tree only
+    .venv/bin/python scripts/kernel_cpu.py --against DIR   # also DIR/src/croprl/lidar.py, same scans
+
+CPU time (summed over the kernel's threads, best of 10, interleaved) is steadier than wall time on
+a shared machine. The row maps of both casts must be identical: the speed-ups are exact.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from croprl import lidar
+from croprl.bench import BENCH_FIELDS, row_following_actions
+from croprl.env import CropRowEnv
+
+
+def load_lidar(checkout: Path):
+    spec = importlib.util.spec_from_file_location("other_lidar", checkout / "src" / "croprl" / "lidar.py")
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = module  # dataclasses look their module up there
+    spec.loader.exec_module(module)
+    return module
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--against", type=Path, help="another croprl checkout")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    env = CropRowEnv(num_envs=1024, fields=BENCH_FIELDS, seed=0)
+    generator = torch.Generator().manual_seed(0)
+    for _ in range(5):  # training-style poses
+        env.step(row_following_actions(env, generator))
+    casters = {"this tree": lidar.Lidar(env.lidar.cfg)}
+    if args.against:
+        casters[str(args.against)] = load_lidar(args.against).Lidar(env.lidar.cfg)
+    keys = torch.arange(env.num_envs)
+
+    def cast(caster):
+        return caster.update(env.params, env.seeds, env.pose, keys, row_map=env.world.row_map, points=False)[1]
+
+    maps = {name: cast(caster) for name, caster in casters.items()}  # compiles, too
+    best = dict.fromkeys(casters, float("inf"))
+    for _ in range(10):
+        for name, caster in casters.items():
+            start = time.process_time()
+            cast(caster)
+            best[name] = min(best[name], time.process_time() - start)
+    for name in casters:
+        print(f"{name}: {1000 * best[name]:.1f} ms of kernel CPU per 1024 scans")
+    if args.against:
+        first, second = maps.values()
+        print("identical row maps:", torch.equal(first, second))
+
+
+if __name__ == "__main__":
+    main()
