@@ -50,6 +50,9 @@ from croprl.terrain import attitude as terrain_attitude
 from croprl.world import WorldConfig, make_world
 
 MODES = ("train", "eval")
+# how each privileged number (`_privileged`) changes when the world is mirrored left to right: offsets,
+# heading error and yaw rates change sign, the half row spacing does not (croprl.symmetry)
+PRIVILEGED_MIRROR = (-1.0,) * 9 + (1.0,)
 ROBOT_STREAM = 0x726F626F74  # seeds the per-environment robot draws apart from the fields'
 
 
@@ -313,7 +316,16 @@ class CropRowEnv(VecEnv):
         self._abs_omega_sum += torch.where(live, omega_cmd.abs(), 0.0)
         self._smooth_sum += torch.where(live, r_pen, 0.0)
         self.episode_length_buf += live.long()
-        return r_task * r_pen - cfg.collision_penalty * collided.double()
+        reward = r_task * r_pen - cfg.collision_penalty * collided.double()
+        if cfg.centre_weight > 0:
+            offset = self._lateral_offset() / (self.params[:, F.ROW_SPACING] / 2)
+            reward = reward - cfg.centre_weight * offset**2
+        return reward
+
+    def _lateral_offset(self) -> torch.Tensor:
+        """(N,) m, each robot's y from its field's centre line A sin(f x), at its x."""
+        x, y = self.pose[:, 0], self.pose[:, 1]
+        return y - self.params[:, F.AMPLITUDE] * torch.sin(self.params[:, F.FREQUENCY] * x)
 
     def _done(self, collided: torch.Tensor):
         reached_end = self.pose[:, 0] >= self.params[:, F.ROW_LENGTH]
@@ -356,7 +368,7 @@ class CropRowEnv(VecEnv):
         ahead = torch.tensor([0.5, 1.0, 1.5, 2.0, 3.0], dtype=torch.float64, device=self.device)
         centre_ahead = a[:, None] * torch.sin(f[:, None] * (x[:, None] + ahead)) - y[:, None]
         features = [
-            (y - a * torch.sin(f * x))[:, None],
+            self._lateral_offset()[:, None],
             torch.sin(yaw - tangent)[:, None],
             centre_ahead,
             self.omega_lagged[:, None],

@@ -39,6 +39,8 @@ PAPER: dict = {
         "max_grad_norm": 1.0,
         "use_clipped_value_loss": True,
         "use_mixed_precision": False,
+        # None, or rsl-rl's symmetry extension's config (croprl.symmetry: the task's left-right mirror)
+        "symmetry_cfg": None,
     },
     "actor": {"hidden_dims": [512, 256, 128], "activation": "elu", "init_std": 1.0, "min_std": 0.0},
     "critic": {"hidden_dims": [512, 256, 128], "activation": "elu", "observation": "policy"},
@@ -94,6 +96,8 @@ PRESETS["robust"] = _derive(
     eval={"interval": 25, "trials": 24, "length": 30.0},
     snapshot_interval=50,
     curriculum={"start": "default", "widen_until": 0.55},
+    algorithm={"symmetry_cfg": {"data_augmentation_func": "croprl.symmetry:mirror", "use_data_augmentation": True,
+                                "use_mirror_loss": False, "mirror_loss_coeff": 0.0}},
 )
 
 DEFAULT_PRESET = "cpu"

@@ -43,16 +43,23 @@ def _check(owner: str, name: str, value, minimum: float = 0.0, strict: bool = Fa
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """SPEC.md "Reward": r = task_weight * progress * r_pen - collision_penalty * collided."""
+    """SPEC.md "Reward": r = task_weight * progress * r_pen - collision_penalty * collided
+    - centre_weight * (lateral offset / half the row spacing)^2.
+
+    The centring term is not the paper's (0 keeps its reward): progress alone pays a policy to stay
+    off the stalks, not to stay near the centre line, and on tight curves the slack it leaves is the
+    margin the next bend needs. Training reads the offset from the true pose; the policy never does."""
 
     task_weight: float = 5.0  # per m of progress along world x
     smoothness_sigma: float = 0.5  # (rad/s)^2, r_pen = clip(1 - (omega_k - omega_{k-1})^2 / sigma, 0, 1)
     collision_penalty: float = 1.0  # on the step that collides
+    centre_weight: float = 0.0  # per step at an offset of half the row spacing (a stalk row)
 
     def __post_init__(self):
         _check("RewardConfig", "task_weight", self.task_weight)
         _check("RewardConfig", "smoothness_sigma", self.smoothness_sigma, strict=True)
         _check("RewardConfig", "collision_penalty", self.collision_penalty)
+        _check("RewardConfig", "centre_weight", self.centre_weight)
 
 
 @dataclass(frozen=True)
@@ -154,6 +161,7 @@ def robust_world() -> WorldConfig:
         # level to the rough world's ground: a scan pitched down 5 deg or more puts the ground into the
         # row map's far cells, and wider tilts in training cost Table 3 (docs/training.md)
         terrain=TerrainConfig(roll_deg=(0.0, ROUGH_TERRAIN.roll_deg), pitch_deg=(0.0, ROUGH_TERRAIN.pitch_deg)),
+        reward=RewardConfig(centre_weight=0.5),
     )
 
 
