@@ -54,6 +54,16 @@ def test_the_robust_preset_widens_from_the_default_world_and_validates_its_curri
         resolve("robust", {"curriculum.start": "nowhere"})
 
 
+def test_the_robust_distribution_is_weighted_to_tight_curves_within_the_curvature_bound():
+    """Tight curves are what a policy has to be trained on (docs/training.md): nearly half of the robust
+    fields peak above 1 1/m, none above the 1.4 1/m the slowest robot drawn can still turn."""
+    cfg = make_world("robust").field
+    params = F.sample_params([cfg], torch.arange(4000), torch.Generator().manual_seed(0))
+    peak = params[:, F.AMPLITUDE] * params[:, F.FREQUENCY] ** 2
+    assert peak.max() <= cfg.max_curvature + 1e-9
+    assert (peak > 1.0).double().mean() > 0.4  # f 0-3 and A 0-0.3 drawn uniformly gave 0.15
+
+
 def test_growth_stages_are_ranges_of_plant_height_and_leaf_size_per_field():
     cfg = make_world("robust").field
     ids = torch.arange(200)

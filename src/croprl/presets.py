@@ -96,8 +96,6 @@ PRESETS["robust"] = _derive(
     eval={"interval": 25, "trials": 24, "length": 30.0},
     snapshot_interval=50,
     curriculum={"start": "default", "widen_until": 0.55},
-    algorithm={"symmetry_cfg": {"data_augmentation_func": "croprl.symmetry:mirror", "use_data_augmentation": True,
-                                "use_mirror_loss": False, "mirror_loss_coeff": 0.0}},
 )
 
 DEFAULT_PRESET = "cpu"

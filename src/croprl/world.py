@@ -137,8 +137,12 @@ def robust_world() -> WorldConfig:
     return WorldConfig(
         name="robust",
         field=FieldConfig(
-            amplitude=(0.0, 0.30),
-            frequency=(0.0, 3.0),
+            # weighted to the tight curves: drawn uniformly from f 0-3 and A 0-0.3, one field in seven
+            # had a peak curvature above 1 1/m and no policy drove Table 3's f = 2.6; a policy trained
+            # on f = 2.6 alone drove every Table 3 field (docs/training.md). Straight rows and gentle
+            # curves need no training of their own
+            amplitude=(0.10, 0.30),
+            frequency=(1.5, 3.0),
             max_curvature=1.4,
             row_spacing=(0.55, 0.90),
             plant_spacing=(0.15, 0.35),

@@ -6,10 +6,10 @@ world:
   name: robust
   field:
     amplitude:
-    - 0.0
+    - 0.1
     - 0.3
     frequency:
-    - 0.0
+    - 1.5
     - 3.0
     row_spacing:
     - 0.55
@@ -123,6 +123,7 @@ world:
     task_weight: 5.0
     smoothness_sigma: 0.5
     collision_penalty: 1.0
+    centre_weight: 0.5
   episode:
     time_limit: 20.0
     start_margin: 1.0
@@ -162,13 +163,16 @@ algorithm:
   max_grad_norm: 1.0
   use_clipped_value_loss: true
   use_mixed_precision: false
+  symmetry_cfg: null
 actor:
+  class_name: MLPModel
   hidden_dims:
   - 256
   - 128
   activation: elu
   init_std: 0.6
   min_std: 0.05
+  conv_channels: null
 critic:
   hidden_dims:
   - 256
