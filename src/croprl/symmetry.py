@@ -20,8 +20,6 @@ from tensordict import TensorDict
 
 from croprl.env import PRIVILEGED_MIRROR
 
-AUGMENTATION = "croprl.symmetry:mirror"
-
 
 def mirror_row_maps(flat: torch.Tensor, cells: tuple[int, int]) -> torch.Tensor:
     """(B, tau * cells_x * cells_y) flattened row-map histories, each map mirrored left to right."""
