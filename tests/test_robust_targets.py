@@ -9,9 +9,9 @@ from pathlib import Path
 from test_figures import checkpoint  # noqa: F401  (the module-scoped untrained-actor fixture)
 
 
-def load_script():
-    path = Path(__file__).parents[1] / "scripts" / "robust_targets.py"
-    spec = importlib.util.spec_from_file_location("robust_targets", path)
+def load_script(name: str = "robust_targets"):
+    path = Path(__file__).parents[1] / "scripts" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
@@ -37,3 +37,13 @@ def test_every_target_is_measured_judged_and_reused_on_a_rerun(checkpoint, tmp_p
     capsys.readouterr()
     script.main(args)  # every part is reused, none measured again
     assert capsys.readouterr().out.count("reusing") == 5  # the oracle's rough column is its default one
+
+
+def test_the_diagnosis_bins_validation_by_field_shape_and_probes_steering(checkpoint, capsys):  # noqa: F811
+    script = load_script("diagnose_policy")
+    assert script.main([str(checkpoint), "--trials", "4", "--frequency", "0", "3", "--amplitude", "0", "0.3"]) == 0
+    text = capsys.readouterr().out
+    assert "f (0.0, 3.0), A (0.0, 0.3)" in text  # the geometry asked for, not the world's
+    assert "by peak curvature (1/m)" in text and "the oracle on the same draws: 4/4" in text
+    probes = [line for line in text.splitlines() if line.strip().startswith("heading")]
+    assert len(probes) == 8 and all(len(line.split()) == 4 + 9 for line in probes)  # 2 headings x 4 spacings
