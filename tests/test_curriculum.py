@@ -26,6 +26,19 @@ def test_level_zero_is_the_start_world_and_level_one_the_full_distribution():
     assert half.field.max_curvature == full.field.max_curvature  # fixed numbers are the full world's
 
 
+def test_a_held_range_is_drawn_whole_from_the_first_iteration():
+    """The robust preset holds row spacing: the policy reads every spacing from the start."""
+    start, full = make_world("default"), make_world("robust")
+    at_zero = blend(start, full, 0.0, hold=("field.row_spacing",))
+    assert at_zero.field.row_spacing == full.field.row_spacing
+    assert at_zero.field.frequency == (1.8, 1.8)  # the rest still starts at the default world
+    assert resolve("robust")["curriculum"]["hold"] == ["field.row_spacing"]
+    with pytest.raises(ValueError, match="field.rowspacing"):
+        resolve("robust", {"curriculum.hold": ["field.rowspacing"]})
+    with pytest.raises(ValueError, match="list of names"):
+        resolve("robust", {"curriculum.hold": "field.row_spacing"})
+
+
 def test_the_level_rises_linearly_until_widen_until():
     curriculum = {"start": "default", "widen_until": 0.5}
     assert [level_at(curriculum, done, 100) for done in (0, 25, 50, 90)] == [0.0, 0.5, 1.0, 1.0]

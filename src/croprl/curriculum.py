@@ -8,7 +8,14 @@ to drive one row well then learns the rest; dropped straight into the full distr
 iterations of PPO plateaued at 24-26 of 30 m on its own validation fields (docs/training.md).
 
 The run's config says how: {"start": a world name or file, "widen_until": the fraction of the
-iterations at which the level reaches 1}. The level rises linearly with completed iterations.
+iterations at which the level reaches 1, and optionally "hold": ranges, as "part.name" (e.g.
+"field.row_spacing"), drawn over their whole width from the first iteration}. The level rises
+linearly with completed iterations.
+
+Why hold a range: an MLP on row maps learns the cells where its rows lie. A policy trained on 0.90 m
+rows alone collided within 1 m in 0.70 m rows, and one whose spacing widened from 0.70 m late in its
+run drove 0.90 m rows 0/15 (docs/training.md). A range the policy must read, not just endure, is
+better seen whole from the start, while the task is still easy.
 """
 
 from __future__ import annotations
@@ -31,9 +38,10 @@ def level_at(curriculum: dict | None, done: int, total: int) -> float:
     return 1.0 if until <= 0 else min(1.0, done / until)
 
 
-def blend(start: WorldConfig, full: WorldConfig, level: float) -> WorldConfig:
+def blend(start: WorldConfig, full: WorldConfig, level: float, hold: tuple[str, ...] = ()) -> WorldConfig:
     """`full` with each of its ranges narrowed around `start`'s value: level 0 is start's value
-    (clipped into the range), level 1 the whole range. Fixed numbers are full's."""
+    (clipped into the range), level 1 the whole range. Fixed numbers are full's, and so are the
+    ranges named in `hold` ("part.name")."""
     parts = {}
     for part in PARTS:
         target, origin = getattr(full, part), getattr(start, part)
@@ -41,6 +49,8 @@ def blend(start: WorldConfig, full: WorldConfig, level: float) -> WorldConfig:
         for f in dataclasses.fields(target):
             value = getattr(target, f.name)
             if not isinstance(value, tuple | list) or len(value) != 2 or as_pair(value) is None:
+                continue
+            if f"{part}.{f.name}" in hold:
                 continue
             lo, hi = as_pair(value)
             centre_pair = as_pair(getattr(origin, f.name))
@@ -51,3 +61,14 @@ def blend(start: WorldConfig, full: WorldConfig, level: float) -> WorldConfig:
             changes[f.name] = (new_lo, new_hi)
         parts[part] = replace(target, **changes)
     return replace(full, **parts)
+
+
+def check_hold(hold, world: WorldConfig) -> None:
+    """A curriculum's `hold` names ranges of `world`'s widened parts; anything else is an error here,
+    not a range silently widened after all."""
+    if not isinstance(hold, list | tuple) or not all(isinstance(name, str) for name in hold):
+        raise ValueError(f"config: curriculum.hold must be a list of names like field.row_spacing, got {hold!r}")
+    for name in hold:
+        part, _, key = name.partition(".")
+        if part not in PARTS or key not in {f.name for f in dataclasses.fields(getattr(world, part))}:
+            raise ValueError(f"config: curriculum.hold names {name!r}, not a number of the world's {', '.join(PARTS)}")

@@ -50,7 +50,8 @@ PAPER: dict = {
     "checkpoint_seconds": 120.0,  # s, also save checkpoints/latest.pt this often: a kill loses at most this
     "snapshot_interval": 0,  # > 0: keep the actor every this many iterations (time-to-quality measurements)
     "torch_threads": 2,
-    # None, or {"start": a world, "widen_until": fraction of the iterations}: croprl.curriculum
+    # None, or {"start": a world, "widen_until": fraction of the iterations[, "hold": ranges drawn
+    # whole from the start]}: croprl.curriculum
     "curriculum": None,
 }
 
@@ -95,7 +96,8 @@ PRESETS["robust"] = _derive(
     iterations=600,
     eval={"interval": 25, "trials": 24, "length": 30.0},
     snapshot_interval=50,
-    curriculum={"start": "default", "widen_until": 0.55},
+    # row spacing is drawn whole from the start: an MLP on row maps learns where its rows lie
+    curriculum={"start": "default", "widen_until": 0.55, "hold": ["field.row_spacing"]},
 )
 
 DEFAULT_PRESET = "cpu"
@@ -196,14 +198,17 @@ def validate(cfg: dict) -> None:
         raise ValueError(f"config: env.observation must be row_map or points, got {cfg['env']['observation']!r}")
     curriculum = cfg.get("curriculum")
     if curriculum is not None:
-        if not isinstance(curriculum, dict) or set(curriculum) != {"start", "widen_until"}:
-            raise ValueError(f"config: curriculum must be null or {{start, widen_until}}, got {curriculum!r}")
+        if not isinstance(curriculum, dict) or not {"start", "widen_until"} <= set(curriculum) <= {
+            "start", "widen_until", "hold"}:
+            raise ValueError(f"config: curriculum must be null or {{start, widen_until[, hold]}}, got {curriculum!r}")
         until = curriculum["widen_until"]
         if not (isinstance(until, int | float) and not isinstance(until, bool) and 0 <= until <= 1):
             raise ValueError(f"config: curriculum.widen_until must be a fraction in [0, 1], got {until!r}")
-        from croprl.world import load_world
+        from croprl.curriculum import check_hold
+        from croprl.world import load_world, world_from_dict
 
         load_world(curriculum["start"])  # a bad name or file is one line here, not after the env is built
+        check_hold(curriculum.get("hold", []), world_from_dict(cfg["world"]))
     device = cfg["device"]
     if not (isinstance(device, str) and (device == "cpu" or device == "cuda" or device.startswith("cuda:"))):
         raise ValueError(f"config: device must be cpu, cuda or cuda:N, got {device!r}")

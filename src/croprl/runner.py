@@ -164,7 +164,8 @@ class CropRowRunner(OnPolicyRunner):
     def _widen(self, done: int, total: int) -> None:
         """The curriculum's step: the next episodes are drawn from the world at this level."""
         self.curriculum_level = level_at(self.curriculum, done, total)
-        self.env.set_distribution(blend(self._start_world, world_of(self.run_cfg), self.curriculum_level))
+        hold = tuple(self.curriculum.get("hold", ()))
+        self.env.set_distribution(blend(self._start_world, world_of(self.run_cfg), self.curriculum_level, hold))
 
     def periodic_eval(self, seed: int) -> dict:
         """The training field, mean and sampled actions: what selects the best checkpoint."""
