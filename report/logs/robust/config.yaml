@@ -165,14 +165,12 @@ algorithm:
   use_mixed_precision: false
   symmetry_cfg: null
 actor:
-  class_name: MLPModel
   hidden_dims:
   - 256
   - 128
   activation: elu
   init_std: 0.6
   min_std: 0.05
-  conv_channels: null
 critic:
   hidden_dims:
   - 256
@@ -193,3 +191,5 @@ torch_threads: 2
 curriculum:
   start: default
   widen_until: 0.55
+  hold:
+  - field.row_spacing
