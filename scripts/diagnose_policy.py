@@ -29,6 +29,7 @@ from croprl.controllers import make_controller
 from croprl.controllers.policy import load_policy
 from croprl.evaluation import evaluate
 from croprl.perception import Perception
+from croprl.policy_io import actor_input
 from croprl.world import load_world
 
 OFFSETS = np.linspace(-0.2, 0.2, 9)  # m
@@ -70,7 +71,9 @@ def steering_on_static_scans(policy) -> None:
                                   for k in range(n)], dtype=torch.float64)
             perception = Perception(replace(world, field=rows), n, seed=0)
             perception.begin(params, seeds, poses)
-            obs = TensorDict({"policy": perception.history.frames.flatten(1).float()}, batch_size=[n])
+            # a policy that reads its last action is probed as at an episode's start: it was 0
+            last = torch.zeros(n) if policy.last_command else None
+            obs = TensorDict({"policy": actor_input(perception.history.frames.float(), last)}, batch_size=[n])
             with torch.inference_mode():
                 action = policy.actor(obs).squeeze(1).numpy().reshape(PLACES, len(OFFSETS)).mean(0)
             omega = action.clip(-1.0, 1.0) * omega_max

@@ -15,7 +15,7 @@ from rsl_rl.env import VecEnv
 
 from croprl import field as F
 from croprl.env import CropRowEnv, EnvConfig
-from croprl.world import make_world
+from croprl.world import RewardConfig, make_world
 
 TAU = 3
 STRAIGHT = F.FieldConfig(amplitude=0.0, leaves_per_plant=0)
@@ -152,6 +152,20 @@ def test_reward_is_progress_times_smoothness():
     step(-0.3, 0.0)  # 0.36 -> -0.36 rad/s: (0.72)^2 / 0.5 > 1, clipped to 0
     step(1.0, 0.0)  # -0.36 -> 1.2 rad/s
     step(2.0, 1.0)  # actions clip to [-1, 1]: 2.0 commands 1.2 rad/s again, no change
+
+
+def test_the_action_bound_term_costs_what_an_action_passes_the_clip_by():
+    """Two envs alike but for action_bound_weight: their rewards differ by w * (|a| - 1)^2 where |a| > 1,
+    and not at all within the clip, where the actions command the same yaw rates."""
+    weight = 0.8
+    world = make_world("default")
+    envs = [CropRowEnv(EnvConfig(num_envs=4, world=replace(world, reward=RewardConfig(action_bound_weight=w)),
+                                 mode="eval", seed=3)) for w in (0.0, weight)]
+    actions = torch.tensor([[0.4], [-1.5], [1.0], [2.0]])
+    (_, plain, _, _), (_, bounded, _, _) = (env.step(actions) for env in envs)
+    torch.testing.assert_close(plain - bounded, torch.tensor([0.0, 0.25, 0.0, 1.0]) * weight)
+    with pytest.raises(ValueError, match="action_bound_weight"):
+        RewardConfig(action_bound_weight=-1.0)
 
 
 def test_collision_ends_the_episode_with_the_penalty():

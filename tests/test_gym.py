@@ -62,6 +62,14 @@ def test_a_few_hundred_steps_through_gymnasium():
     assert max(episodes) <= 30  # 3 s at 10 Hz
 
 
+def test_an_actor_that_reads_its_last_action_gets_it_in_its_observation_space():
+    env = make(last_command=True)
+    obs, _ = env.reset(seed=3)
+    assert obs.shape == (N, 2701) and env.single_observation_space.low[-1] == -1.0
+    obs, *_ = env.step(np.full((N, 1), -0.4, np.float32))
+    assert obs in env.observation_space and np.allclose(obs[:, -1], -0.4)
+
+
 def test_gymnasium_env_checker_reset_checks():
     """The env checker's reset checks take a vector env as they are (its step checks assume one env's
     scalars, so the two tests below are their vector form)."""

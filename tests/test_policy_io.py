@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import torch
 
-from croprl.policy_io import FrameHistory, omega_of_action
+from croprl.policy_io import FrameHistory, actor_input, omega_of_action
 
 BACKENDS = {
     "numpy": lambda a: np.asarray(a, dtype=np.float32),
@@ -83,3 +83,17 @@ def test_the_robot_runtime_and_sim2sim_share_the_pipeline_instead_of_copying_it(
         for node in ast.walk(ast.parse(path.read_text())):
             if isinstance(node, ast.Attribute) and isinstance(node.value, ast.Name) and node.value.id == "env":
                 assert not node.attr.startswith("_"), f"{path.name} reaches env.{node.attr}"
+
+
+@pytest.mark.parametrize("kind", BACKENDS)
+def test_the_actor_reads_the_history_flattened_then_its_last_action_clipped(kind):
+    make = BACKENDS[kind]
+    history = FrameHistory.filled(make(np.arange(8).reshape(2, 2, 2)), tau=2)  # N = 2 robots, 2 x 2 maps
+    maps_only = _np(actor_input(history.frames))
+    assert maps_only.shape == (2, 8) and list(maps_only[1]) == [4, 5, 6, 7, 4, 5, 6, 7]  # oldest first
+    last = BACKENDS[kind](np.array([0.25, -3.0], dtype=np.float64))
+    got = actor_input(history.frames, last)
+    assert _np(got).dtype == np.float32  # the frames' dtype: what the actor and the ONNX graph take
+    assert np.array_equal(_np(got)[:, :8], maps_only) and list(_np(got)[:, 8]) == [0.25, -1.0]
+    with pytest.raises(ValueError, match="last_action holds 1 robots' actions, the frames 2"):
+        actor_input(history.frames, last[:1])

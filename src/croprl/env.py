@@ -19,7 +19,8 @@ it stands (`attitude`), in either physics backend.
 
 The data flow the paper describes, scan -> row map -> history -> policy -> omega, is `step` plus
 the policy. Observation groups (a TensorDict): "policy", the actor's input (the last tau row maps,
-oldest first, flattened; or the raw scans in the no-downsampling setting); "privileged", a
+oldest first, flattened; or the raw scans in the no-downsampling setting; then, with
+`last_command`, the last action); "privileged", a
 low-dimensional true state for an asymmetric critic (lateral offset, heading error, the corridor
 ahead, yaw rates).
 
@@ -45,7 +46,7 @@ from croprl._threads import torch_threads
 from croprl.lidar.config import NUM_SENSOR_PARAMS, sample_sensors
 from croprl.perception import OBSERVATIONS, Perception
 from croprl.physics import BACKENDS, make_physics
-from croprl.policy_io import omega_of_action
+from croprl.policy_io import actor_input, omega_of_action
 from croprl.terrain import attitude as terrain_attitude
 from croprl.world import WorldConfig, make_world
 
@@ -62,6 +63,8 @@ class EnvConfig:
     world: WorldConfig = field(default_factory=make_world)
     fields: tuple[F.FieldConfig, ...] | None = None  # env e uses fields[e % len]; None: (world.field,)
     history: int = 3  # tau, row maps in the observation
+    # the actor also reads its last action (policy_io.actor_input): the command in flight behind the lag
+    last_command: bool = False
     observation: str = "row_map"  # "row_map", or "points": raw scans (the paper's no-downsampling setting)
     raw_scale: float = 10.0  # m, raw points are divided by this and clipped to [-1, 1]; misses sit at this range
     mode: str = "train"  # "train" or "eval" (the world's `episode` says how each starts and ends)
@@ -78,6 +81,8 @@ class EnvConfig:
             raise ValueError(f"EnvConfig.num_envs must be a whole number >= 1, got {self.num_envs!r}")
         if int(self.history) != self.history or self.history < 1:
             raise ValueError(f"EnvConfig.history (tau) must be a whole number >= 1, got {self.history!r}")
+        if not isinstance(self.last_command, bool):
+            raise ValueError(f"EnvConfig.last_command must be True or False, got {self.last_command!r}")
         if self.observation not in OBSERVATIONS:
             raise ValueError(f"EnvConfig.observation must be one of {OBSERVATIONS}, got {self.observation!r}")
         if self.mode not in MODES:
@@ -157,6 +162,11 @@ class CropRowEnv(VecEnv):
     def omega_lagged(self) -> torch.Tensor:
         """(N,) rad/s, the yaw rate the robot's low-level loop tracks (the MuJoCo robot's gyro)."""
         return self.physics.yaw_rate
+
+    @property
+    def last_action(self) -> torch.Tensor | None:
+        """(N,) the last commanded yaw rate as a fraction of omega_max, if the actor reads it; else None."""
+        return self.omega_prev / self.robots[:, R.OMEGA_MAX] if self.cfg.last_command else None
 
     @property
     def path_length(self) -> torch.Tensor:
@@ -248,11 +258,11 @@ class CropRowEnv(VecEnv):
 
     @torch.inference_mode()
     def _step(self, actions: torch.Tensor):
-        omega_cmd = self._apply_action(actions)
+        actions, omega_cmd = self._apply_action(actions)
         active = ~self.finished if self._freezes else None
         x_before = self.pose[:, 0].clone()
         collided = self._simulate(omega_cmd, active)
-        reward = self._reward(x_before, omega_cmd, collided, active)
+        reward = self._reward(x_before, actions, omega_cmd, collided, active)
         terminated, truncated = self._done(collided)
         if active is not None:
             reward = torch.where(active, reward, torch.zeros_like(reward))
@@ -285,8 +295,8 @@ class CropRowEnv(VecEnv):
     # Phases
     # ------------------------------------------------------------------------------------------
 
-    def _apply_action(self, actions: torch.Tensor) -> torch.Tensor:
-        """Validated actions (N, 1) -> commanded yaw rate (N,) in rad/s."""
+    def _apply_action(self, actions: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actions (N, 1) -> (the validated actions (N,) float64, the commanded yaw rates (N,) in rad/s)."""
         if not isinstance(actions, torch.Tensor):
             raise ValueError(f"actions must be a torch.Tensor of shape ({self.num_envs}, 1), got {type(actions)}")
         if actions.shape not in ((self.num_envs, 1), (self.num_envs,)):
@@ -295,7 +305,7 @@ class CropRowEnv(VecEnv):
         if not torch.isfinite(actions).all():
             bad = (~torch.isfinite(actions)).nonzero().squeeze(1)[:5].tolist()
             raise ValueError(f"actions must be finite; environments {bad} got NaN or inf")
-        return self.commanded_omega(actions)
+        return actions, self.commanded_omega(actions)
 
     def commanded_omega(self, actions: torch.Tensor) -> torch.Tensor:
         """(N,) rad/s, the yaw rates that actions (N, 1) in [-1, 1] command: each robot's own omega_max."""
@@ -307,7 +317,7 @@ class CropRowEnv(VecEnv):
         collided = self.physics.step(self.params, self.seeds, omega_cmd, active)
         self.collided |= collided
         return collided
-    def _reward(self, x_before, omega_cmd, collided, active) -> torch.Tensor:
+    def _reward(self, x_before, actions, omega_cmd, collided, active) -> torch.Tensor:
         cfg = self.world.reward
         progress = self.pose[:, 0] - x_before
         r_task = cfg.task_weight * progress
@@ -320,6 +330,8 @@ class CropRowEnv(VecEnv):
         if cfg.centre_weight > 0:
             offset = self._lateral_offset() / (self.params[:, F.ROW_SPACING] / 2)
             reward = reward - cfg.centre_weight * offset**2
+        if cfg.action_bound_weight > 0:
+            reward = reward - cfg.action_bound_weight * (actions.abs() - 1.0).clamp_min(0.0) ** 2
         return reward
 
     def _lateral_offset(self) -> torch.Tensor:
@@ -355,7 +367,7 @@ class CropRowEnv(VecEnv):
 
     def _observations(self) -> TensorDict:
         return TensorDict(
-            {"policy": self.history.flatten(1), "privileged": self._privileged()},
+            {"policy": actor_input(self.history, self.last_action), "privileged": self._privileged()},
             batch_size=[self.num_envs],
             device=self.device,
         )

@@ -2,7 +2,8 @@
 
 The ONNX graph is the actor's deterministic path, observation normalizer included (an identity for
 croprl's presets, which train without one), with a dynamic batch axis: input "obs" (batch,
-tau * 30 * 30) float32, the row-map history oldest first as `CropRowEnv` flattens it; output
+tau * 30 * 30 [+ 1]) float32, the row-map history oldest first as `CropRowEnv` flattens it (then
+the last action, for a policy trained with `env.last_command`: `policy_io.actor_input`); output
 "actions" (batch, 1), the mean action a (omega = clip(a, -1, 1) * omega_max; the runtime clips).
 rsl-rl's own exporter fixes the batch at 1, hence this one.
 """
@@ -80,7 +81,7 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
     out_dir.mkdir(parents=True, exist_ok=True)
     onnx_path, json_path = out_dir / "policy.onnx", out_dir / "policy.json"
 
-    size = loaded.history * world.row_map.cells_x * world.row_map.cells_y
+    size = loaded.history * world.row_map.cells_x * world.row_map.cells_y + int(loaded.last_command)
     export_onnx(loaded.actor, size, onnx_path)
 
     lidar, robot = world.lidar.nominal(), world.robot.nominal()  # the robot deployed: one, not a range
@@ -103,6 +104,7 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
         model_sha256=sha256_of(onnx_path),
         observation_size=size,
         croprl_version=__version__,
+        last_command=loaded.last_command,
         source={
             "checkpoint": str(loaded.path),
             "preset": loaded.config.get("preset"),

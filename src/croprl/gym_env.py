@@ -36,7 +36,9 @@ def training_env(num_envs: int, **env_kwargs) -> CropRowEnv:
 def single_spaces(env: CropRowEnv) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     """(observation, action) space of one environment of `env`."""
     size = env.get_observations()["policy"].shape[1]
-    low = 0.0 if env.cfg.observation == "row_map" else -1.0
+    low = np.full(size, 0.0 if env.cfg.observation == "row_map" else -1.0, dtype=np.float32)
+    if env.cfg.last_command:
+        low[-1] = -1.0  # the last action, clipped to [-1, 1]
     return gym.spaces.Box(low, 1.0, (size,), np.float32), gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
 
 

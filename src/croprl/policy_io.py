@@ -1,4 +1,5 @@
-"""What a policy reads and what its action means: the frame history and action -> omega.
+"""What a policy reads and what its action means: the frame history (and the last action) and
+action -> omega.
 
 One implementation for the simulator (PyTorch tensors, batched over environments) and the robot
 (NumPy arrays, one robot): each function works on whichever it is handed, so the env, MuJoCo,
@@ -27,6 +28,23 @@ def omega_of_action(action, omega_max: float):
     if isinstance(action, float | int):
         action = np.float64(action)
     return action.clip(-1.0, 1.0) * omega_max
+
+
+def actor_input(frames, last_action=None):
+    """The actor's input: the frame history (N, tau, *frame) flattened, oldest first, then, for a
+    policy that reads it, the action it chose last step (N,), clipped to [-1, 1]: the yaw rate it
+    has in flight behind the robot's lag, as a fraction of omega_max (0 at the start of an episode).
+
+    NumPy or PyTorch, like the rest of this module; the result has the frames' dtype."""
+    xp = _namespace(frames)
+    flat = frames.reshape(frames.shape[0], -1)
+    if last_action is None:
+        return flat
+    last = last_action.reshape(-1, 1).clip(-1.0, 1.0)
+    if last.shape[0] != flat.shape[0]:
+        raise ValueError(f"last_action holds {last.shape[0]} robots' actions, the frames {flat.shape[0]}")
+    last = last.astype(flat.dtype) if xp is np else last.to(flat.dtype)
+    return xp.concatenate((flat, last), axis=1) if xp is np else xp.cat((flat, last), dim=1)
 
 
 class FrameHistory:

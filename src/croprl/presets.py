@@ -22,7 +22,8 @@ PAPER: dict = {
     # a built-in world's name or a world file: `resolve` puts the whole tree here. The default world's
     # field is the paper's training field (f = 1.8 rad/m, A = 0.20 m)
     "world": "default",
-    "env": {"num_envs": 4096, "history": 3, "observation": "row_map"},
+    # last_command: the actor also reads its last action (croprl's addition; the paper's actor reads maps)
+    "env": {"num_envs": 4096, "history": 3, "observation": "row_map", "last_command": False},
     "num_steps_per_env": 24,
     "algorithm": {
         "class_name": "PPO",
@@ -85,14 +86,18 @@ PRESETS: dict[str, dict] = {
         critic={"hidden_dims": [256, 128], "observation": "privileged"},
     ),
 }
-# robust: the cpu preset over the `robust` world's distribution (croprl.world.robust_world), widened
-# from the default world by a curriculum over the first 55 % of the iterations, the best checkpoint
-# chosen on 24 validation trials drawn from that distribution (never Table 3's fields). Sized to train
-# in under 30 minutes on a 2-core CPU: docs/training.md.
+# robust: the cpu preset over the `robust` world's distribution (croprl.world.robust_world, whose reward
+# also charges an action past the clip), widened from the default world by a curriculum over the first
+# 55 % of the iterations, the best checkpoint chosen on 24 validation trials drawn from that
+# distribution (never Table 3's fields). Sized to train in under 30 minutes on a 2-core CPU:
+# docs/training.md.
 PRESETS["robust"] = _derive(
     PRESETS["cpu"],
     preset="robust",
     world="robust",
+    # a floor of 0.1 on the action std: at the cpu preset's 0.05 the runs that reached it early stopped
+    # improving on the validation draws (docs/training.md, r12 and r16)
+    actor={"min_std": 0.1},
     iterations=600,
     eval={"interval": 25, "trials": 24, "length": 30.0},
     snapshot_interval=50,
@@ -194,6 +199,8 @@ def validate(cfg: dict) -> None:
     critic = cfg["critic"]["observation"]
     if critic not in ("policy", "privileged"):
         raise ValueError(f"config: critic.observation must be policy or privileged, got {critic!r}")
+    if not isinstance(cfg["env"].get("last_command", False), bool):
+        raise ValueError(f"config: env.last_command must be true or false, got {cfg['env']['last_command']!r}")
     if cfg["env"]["observation"] not in ("row_map", "points"):
         raise ValueError(f"config: env.observation must be row_map or points, got {cfg['env']['observation']!r}")
     curriculum = cfg.get("curriculum")

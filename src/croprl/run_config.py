@@ -37,14 +37,20 @@ def upgrade_config(cfg: dict, source: str) -> dict:
     return cfg
 
 
+def reads_last_command(cfg: dict) -> bool:
+    """Whether a run's actor reads its last action after the frames (configs before it: no)."""
+    return bool(cfg["env"].get("last_command", False))
+
+
 def observation_size(cfg: dict) -> int:
-    """Numbers in the actor's input: tau row maps, or tau raw scans of (x, y, z)."""
+    """Numbers in the actor's input: tau row maps, or tau raw scans of (x, y, z); then the last
+    action, for an actor that reads it."""
     world, env = world_of(cfg), cfg["env"]
     if env["observation"] == "row_map":
         frame = world.row_map.cells_x * world.row_map.cells_y
     else:
         frame = world.lidar.num_points * 3
-    return int(env["history"]) * frame
+    return int(env["history"]) * frame + int(reads_last_command(cfg))
 
 
 def rsl_rl_config(cfg: dict) -> dict:

@@ -44,7 +44,9 @@ def mirror(env, obs: TensorDict | None = None, actions: torch.Tensor | None = No
         cells = (row_map.cells_x, row_map.cells_y)
         mirrored = {}
         for key, value in obs.items():
-            if key == "policy":
+            if key == "policy" and env.cfg.last_command:  # the maps, then the last action: odd in a
+                mirrored[key] = torch.cat((mirror_row_maps(value[:, :-1], cells), -value[:, -1:]), dim=1)
+            elif key == "policy":
                 mirrored[key] = mirror_row_maps(value, cells)
             elif key == "privileged":
                 mirrored[key] = value * torch.tensor(PRIVILEGED_MIRROR, dtype=value.dtype, device=value.device)

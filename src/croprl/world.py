@@ -44,7 +44,7 @@ def _check(owner: str, name: str, value, minimum: float = 0.0, strict: bool = Fa
 @dataclass(frozen=True)
 class RewardConfig:
     """SPEC.md "Reward": r = task_weight * progress * r_pen - collision_penalty * collided
-    - centre_weight * (lateral offset / half the row spacing)^2.
+    - centre_weight * (lateral offset / half the row spacing)^2 - action_bound_weight * max(|a| - 1, 0)^2.
 
     The centring term is not the paper's (0 keeps its reward): progress alone pays a policy to stay
     off the stalks, not to stay near the centre line, and on tight curves the slack it leaves is the
@@ -54,12 +54,16 @@ class RewardConfig:
     smoothness_sigma: float = 0.5  # (rad/s)^2, r_pen = clip(1 - (omega_k - omega_{k-1})^2 / sigma, 0, 1)
     collision_penalty: float = 1.0  # on the step that collides
     centre_weight: float = 0.0  # per step at an offset of half the row spacing (a stalk row)
+    # per step, times (|a| - 1)^2 where the action passes the clip: omega = clip(a) * omega_max makes
+    # an action beyond it cost nothing, and a policy saturating there keeps its std (docs/training.md)
+    action_bound_weight: float = 0.0
 
     def __post_init__(self):
         _check("RewardConfig", "task_weight", self.task_weight)
         _check("RewardConfig", "smoothness_sigma", self.smoothness_sigma, strict=True)
         _check("RewardConfig", "collision_penalty", self.collision_penalty)
         _check("RewardConfig", "centre_weight", self.centre_weight)
+        _check("RewardConfig", "action_bound_weight", self.action_bound_weight)
 
 
 @dataclass(frozen=True)
@@ -165,7 +169,8 @@ def robust_world() -> WorldConfig:
         # level to the rough world's ground: a scan pitched down 5 deg or more puts the ground into the
         # row map's far cells, and wider tilts in training cost Table 3 (docs/training.md)
         terrain=TerrainConfig(roll_deg=(0.0, ROUGH_TERRAIN.roll_deg), pitch_deg=(0.0, ROUGH_TERRAIN.pitch_deg)),
-        reward=RewardConfig(centre_weight=0.5),
+        # an action past the clip costs: without it half the seeds saturated into a bang-bang mode
+        reward=RewardConfig(centre_weight=0.5, action_bound_weight=1.0),
     )
 
 

@@ -7,32 +7,46 @@ from pathlib import Path
 
 import torch
 from rsl_rl.models import MLPModel
+from tensordict import TensorDict
 
 from croprl.checkpoint import CheckpointError, load_checkpoint
-from croprl.run_config import build_actor, upgrade_config, world_of
+from croprl.policy_io import actor_input
+from croprl.run_config import build_actor, reads_last_command, upgrade_config, world_of
 from croprl.world import WorldConfig
 
 
 class PolicyController:
-    """An rsl-rl actor: mean actions, or actions sampled from its Gaussian as the paper did."""
+    """An rsl-rl actor: mean actions, or actions sampled from its Gaussian as the paper did.
+
+    An actor trained with `env.last_command` also reads its own last action: the controller keeps
+    it, as the robot's runtime does (`croprl.deploy.RowFollower`), and appends it to the env's row
+    maps with the env's own code (`policy_io.actor_input`), 0 at the start of a rollout."""
 
     needs_points = False
 
-    def __init__(self, actor, sampled: bool, seed: int = 0):
-        self.actor, self.sampled, self.seed = actor, sampled, seed
+    def __init__(self, actor, sampled: bool, seed: int = 0, last_command: bool = False):
+        self.actor, self.sampled, self.seed, self.last_command = actor, sampled, seed, last_command
         self.generator = torch.Generator().manual_seed(seed)
+        self.last_action: torch.Tensor | None = None
 
     def reset(self, num_envs: int, device) -> None:
         self.generator = torch.Generator().manual_seed(self.seed)
+        self.last_action = torch.zeros(num_envs, device=device) if self.last_command else None
 
     def __call__(self, observation) -> torch.Tensor:
         obs = observation.policy if hasattr(observation, "policy") else observation
-        mean = self.actor(obs)
-        if not self.sampled:
-            return mean
-        self.actor.distribution.update(mean)
-        noise = torch.randn(mean.shape, generator=self.generator).to(mean.device)
-        return mean + self.actor.output_std * noise
+        if self.last_command:
+            if self.last_action is None or self.last_action.shape[0] != obs.batch_size[0]:
+                raise RuntimeError("PolicyController.reset(num_envs, device) must come before the first step")
+            obs = TensorDict({"policy": actor_input(obs["policy"], self.last_action)}, batch_size=obs.batch_size)
+        actions = self.actor(obs)
+        if self.sampled:
+            self.actor.distribution.update(actions)
+            noise = torch.randn(actions.shape, generator=self.generator).to(actions.device)
+            actions = actions + self.actor.output_std * noise
+        if self.last_command:
+            self.last_action = actions.reshape(-1).clip(-1.0, 1.0)
+        return actions
 
 
 @dataclass
@@ -54,8 +68,13 @@ class LoadedPolicy:
         """The world the run trained in, as its checkpoint saved it."""
         return world_of(self.config)
 
+    @property
+    def last_command(self) -> bool:
+        """Whether the actor reads its last action after the row maps (`env.last_command`)."""
+        return reads_last_command(self.config)
+
     def controller(self, sampled: bool, seed: int = 0) -> PolicyController:
-        return PolicyController(self.actor, sampled=sampled, seed=seed)
+        return PolicyController(self.actor, sampled=sampled, seed=seed, last_command=self.last_command)
 
 
 def checkpoint_path(path: str | Path) -> Path:

@@ -44,16 +44,21 @@ class DeployConfig:
     control_dt: float  # s, one scan per control step in training
     model_file: str  # the ONNX file, relative to the JSON
     model_sha256: str
-    observation_size: int  # history * cells_x * cells_y, the ONNX input width
+    observation_size: int  # history * cells_x * cells_y (+ 1 with last_command), the ONNX input width
     croprl_version: str
+    # the policy also reads its last action, clip(a, -1, 1), after the maps (0 after a fresh history)
+    last_command: bool = False
     source: dict = field(default_factory=dict)  # where it came from: checkpoint, iteration, preset, world
 
     def __post_init__(self):
-        expected = self.history * self.row_map.cells_x * self.row_map.cells_y
+        if not isinstance(self.last_command, bool):
+            raise DeployConfigError(f"last_command must be true or false, got {self.last_command!r}")
+        expected = self.history * self.row_map.cells_x * self.row_map.cells_y + int(self.last_command)
         if self.observation_size != expected:
+            last = " + 1 (the last action)" if self.last_command else ""
             raise DeployConfigError(
                 f"observation_size {self.observation_size} != history {self.history} x row map "
-                f"{self.row_map.cells_x} x {self.row_map.cells_y} = {expected}"
+                f"{self.row_map.cells_x} x {self.row_map.cells_y}{last} = {expected}"
             )
         for name in ("speed", "omega_max", "control_dt"):
             value = getattr(self, name)
@@ -105,6 +110,7 @@ class DeployConfig:
                 model_sha256=str(body["model_sha256"]),
                 observation_size=int(body["observation_size"]),
                 croprl_version=str(body["croprl_version"]),
+                last_command=body.get("last_command", False),  # JSON written before it: maps only
                 source=dict(body.get("source", {})),
             )
         except DeployConfigError:

@@ -2,7 +2,8 @@
 
 Per scan: middle channels (by ring, checked by elevation) -> the training row map
 (`croprl.rowmap.row_map`, the very code the simulator's kernel shares) -> the history of tau maps,
-oldest first -> the exported policy -> omega = clip(a, -1, 1) * omega_max at the trained speed.
+oldest first (then the last action, for a policy that reads it) -> the exported policy ->
+omega = clip(a, -1, 1) * omega_max at the trained speed.
 
 The robot never drives on a scan it cannot trust. A scan stops it (the command (0, 0), and
 `stop_reason` = "code: why", codes in `croprl.deploy.reasons`) when its stamp is not finite or not
@@ -45,7 +46,7 @@ from croprl.deploy.reasons import (
     code_of,
 )
 from croprl.deploy.watchdog import Stamps, WatchdogConfig
-from croprl.policy_io import FrameHistory, omega_of_action
+from croprl.policy_io import FrameHistory, actor_input, omega_of_action
 from croprl.rowmap import row_map
 
 __all__ = ["STOP", "Command", "RowFollower", "ScanReport", "WatchdogConfig"]
@@ -227,9 +228,12 @@ class RowFollower:
         self._judge_ground(report.ground)
         if self._frames is None or self._stamps.gap(stamp):
             self._frames = FrameHistory.filled(report.row_map[None], self.config.history)  # as after a reset
+            in_flight = 0.0  # a fresh history follows a stop: the robot was commanded omega = 0
         else:
             self._frames.push(report.row_map[None])
-        action = float(self.act(self._frames.frames.reshape(1, -1))[0, 0])
+            in_flight = self.last_action
+        last = np.array([in_flight]) if self.config.last_command else None
+        action = float(self.act(actor_input(self._frames.frames, last))[0, 0])
         if not math.isfinite(action):
             raise ScanError(POLICY_OUTPUT, f"the policy returned {action} (a corrupt model?)")
         self._stamps.used(stamp)
