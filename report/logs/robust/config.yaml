@@ -124,6 +124,7 @@ world:
     smoothness_sigma: 0.5
     collision_penalty: 1.0
     centre_weight: 0.5
+    action_bound_weight: 1.0
   episode:
     time_limit: 20.0
     start_margin: 1.0
@@ -147,6 +148,7 @@ env:
   num_envs: 256
   history: 3
   observation: row_map
+  last_command: false
 num_steps_per_env: 24
 algorithm:
   class_name: PPO
@@ -170,7 +172,7 @@ actor:
   - 128
   activation: elu
   init_std: 0.6
-  min_std: 0.05
+  min_std: 0.1
 critic:
   hidden_dims:
   - 256
