@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 184.75399684906006
+  deterministic: 107.78121733665466

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 596.5736327171326
+  deterministic: 236.19082379341125

@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 33.46489930152893
-  deterministic: 35.140053033828735
+  sampled: 17.864388465881348
+  deterministic: 18.805182456970215

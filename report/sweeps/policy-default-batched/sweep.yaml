@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 42.66044998168945
-  deterministic: 51.02802801132202
+  sampled: 23.242462635040283
+  deterministic: 24.919163942337036

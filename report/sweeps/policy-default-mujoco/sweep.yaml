@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 504.7344262599945
+  deterministic: 189.78969287872314

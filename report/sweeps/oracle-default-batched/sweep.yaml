@@ -1,0 +1,8 @@
+controller: oracle
+world: default
+engine: batched
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 230.8186810016632

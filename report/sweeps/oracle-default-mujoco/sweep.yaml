@@ -1,0 +1,8 @@
+controller: oracle
+world: default
+engine: mujoco
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 458.36177349090576
