@@ -168,6 +168,34 @@ def test_the_action_bound_term_costs_what_an_action_passes_the_clip_by():
         RewardConfig(action_bound_weight=-1.0)
 
 
+def test_progress_along_the_row_pays_for_following_the_bend():
+    """On a sinusoidal row the "x" progress is the step's world-x length, the "row" progress the step
+    projected on the row's tangent at its mid-point. Robots starting along the tangent (within 5 deg)
+    of a row 27 deg off the x axis earn more along the row than along x; on a straight row the two agree."""
+    def first_rewards(field, progress):
+        world = make_world("default")
+        world = replace(world, field=replace(world.field, **field), reward=RewardConfig(progress=progress))
+        env = CropRowEnv(EnvConfig(num_envs=4, world=world, mode="eval", seed=5))
+        before = env.pose[:, :2].clone()
+        _, reward, _, _ = env.step(torch.zeros(4, 1))  # omega stays 0: r_pen = 1
+        return reward.double(), env.pose[:, :2] - before, before
+
+    curve = {"frequency": 2.6, "amplitude": 0.2}
+    along_x, step, before = first_rewards(curve, "x")
+    along_row, step_row, _ = first_rewards(curve, "row")
+    torch.testing.assert_close(step_row, step)  # the same robots drove the same steps
+    torch.testing.assert_close(along_x, 5.0 * step[:, 0], rtol=1e-6, atol=1e-6)
+    slope = 0.2 * 2.6 * torch.cos(2.6 * (before[:, 0] + step[:, 0] / 2))
+    tangent = torch.stack([torch.ones_like(slope), slope], dim=1) / torch.sqrt(1 + slope**2)[:, None]
+    torch.testing.assert_close(along_row, 5.0 * (step * tangent).sum(1), rtol=1e-6, atol=1e-6)
+    assert (along_row > along_x * 1.05).all()  # cos(27 deg): a tenth more along the row than along x
+    straight_x, _, _ = first_rewards({"amplitude": 0.0}, "x")
+    straight_row, _, _ = first_rewards({"amplitude": 0.0}, "row")
+    torch.testing.assert_close(straight_row, straight_x)
+    with pytest.raises(ValueError, match="progress"):
+        RewardConfig(progress="along")
+
+
 def test_collision_ends_the_episode_with_the_penalty():
     """Full left turn in a straight field: the robot hits row 0 within a few seconds; that step's reward is
     5 dx - 1 < 0, dones is True and time_outs False (a failure, not a truncation), and the log counts it."""

@@ -260,9 +260,9 @@ class CropRowEnv(VecEnv):
     def _step(self, actions: torch.Tensor):
         actions, omega_cmd = self._apply_action(actions)
         active = ~self.finished if self._freezes else None
-        x_before = self.pose[:, 0].clone()
+        position_before = self.pose[:, :2].clone()
         collided = self._simulate(omega_cmd, active)
-        reward = self._reward(x_before, actions, omega_cmd, collided, active)
+        reward = self._reward(position_before, actions, omega_cmd, collided, active)
         terminated, truncated = self._done(collided)
         if active is not None:
             reward = torch.where(active, reward, torch.zeros_like(reward))
@@ -317,10 +317,9 @@ class CropRowEnv(VecEnv):
         collided = self.physics.step(self.params, self.seeds, omega_cmd, active)
         self.collided |= collided
         return collided
-    def _reward(self, x_before, actions, omega_cmd, collided, active) -> torch.Tensor:
+    def _reward(self, position_before, actions, omega_cmd, collided, active) -> torch.Tensor:
         cfg = self.world.reward
-        progress = self.pose[:, 0] - x_before
-        r_task = cfg.task_weight * progress
+        r_task = cfg.task_weight * self._progress(position_before)
         r_pen = (1.0 - (omega_cmd - self.omega_prev) ** 2 / cfg.smoothness_sigma).clamp(0.0, 1.0)
         live = torch.ones_like(collided) if active is None else active
         self._abs_omega_sum += torch.where(live, omega_cmd.abs(), 0.0)
@@ -333,6 +332,16 @@ class CropRowEnv(VecEnv):
         if cfg.action_bound_weight > 0:
             reward = reward - cfg.action_bound_weight * (actions.abs() - 1.0).clamp_min(0.0) ** 2
         return reward
+
+    def _progress(self, position_before: torch.Tensor) -> torch.Tensor:
+        """(N,) m, each robot's progress this step: along world x, or along its row's tangent at the
+        step's mid-point (world.reward.progress)."""
+        step = self.pose[:, :2] - position_before
+        if self.world.reward.progress == "x":
+            return step[:, 0]
+        x_mid = position_before[:, 0] + step[:, 0] / 2
+        slope = self.params[:, F.AMPLITUDE] * self.params[:, F.FREQUENCY] * torch.cos(self.params[:, F.FREQUENCY] * x_mid)
+        return (step[:, 0] + slope * step[:, 1]) / torch.sqrt(1.0 + slope**2)
 
     def _lateral_offset(self) -> torch.Tensor:
         """(N,) m, each robot's y from its field's centre line A sin(f x), at its x."""

@@ -41,16 +41,26 @@ def _check(owner: str, name: str, value, minimum: float = 0.0, strict: bool = Fa
         raise ValueError(f"{owner}.{name} must be a finite number {bound}, got {value!r}")
 
 
+PROGRESS_KINDS = ("x", "row")
+
+
 @dataclass(frozen=True)
 class RewardConfig:
     """SPEC.md "Reward": r = task_weight * progress * r_pen - collision_penalty * collided
     - centre_weight * (lateral offset / half the row spacing)^2 - action_bound_weight * max(|a| - 1, 0)^2.
 
+    Progress is SPEC.md's distance along world x ("x"), or the step projected on the row's tangent
+    at the robot ("row"). At a constant speed progress along x pays for a flatter path than the
+    row's: the centre line of f = 2.6, A = 0.20 rows is 6.5 % longer than its x extent, and a policy
+    trained on x progress drove paths only 3 % longer there, cutting every bend (docs/training.md).
+    Along the tangent, following the row is what pays most. On straight rows the two are the same.
+
     The centring term is not the paper's (0 keeps its reward): progress alone pays a policy to stay
     off the stalks, not to stay near the centre line, and on tight curves the slack it leaves is the
     margin the next bend needs. Training reads the offset from the true pose; the policy never does."""
 
-    task_weight: float = 5.0  # per m of progress along world x
+    task_weight: float = 5.0  # per m of progress
+    progress: str = "x"  # "x": along world x (SPEC.md), "row": along the row's tangent at the robot
     smoothness_sigma: float = 0.5  # (rad/s)^2, r_pen = clip(1 - (omega_k - omega_{k-1})^2 / sigma, 0, 1)
     collision_penalty: float = 1.0  # on the step that collides
     centre_weight: float = 0.0  # per step at an offset of half the row spacing (a stalk row)
@@ -64,6 +74,8 @@ class RewardConfig:
         _check("RewardConfig", "collision_penalty", self.collision_penalty)
         _check("RewardConfig", "centre_weight", self.centre_weight)
         _check("RewardConfig", "action_bound_weight", self.action_bound_weight)
+        if self.progress not in PROGRESS_KINDS:
+            raise ValueError(f"RewardConfig.progress must be one of {', '.join(PROGRESS_KINDS)}, got {self.progress!r}")
 
 
 @dataclass(frozen=True)
@@ -170,7 +182,7 @@ def robust_world() -> WorldConfig:
         # row map's far cells, and wider tilts in training cost Table 3 (docs/training.md)
         terrain=TerrainConfig(roll_deg=(0.0, ROUGH_TERRAIN.roll_deg), pitch_deg=(0.0, ROUGH_TERRAIN.pitch_deg)),
         # an action past the clip costs: without it half the seeds saturated into a bang-bang mode
-        reward=RewardConfig(centre_weight=0.5, action_bound_weight=1.0),
+        reward=RewardConfig(centre_weight=0.5, action_bound_weight=1.0, progress="row"),
     )
 
 
