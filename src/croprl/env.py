@@ -340,7 +340,8 @@ class CropRowEnv(VecEnv):
         if self.world.reward.progress == "x":
             return step[:, 0]
         x_mid = position_before[:, 0] + step[:, 0] / 2
-        slope = self.params[:, F.AMPLITUDE] * self.params[:, F.FREQUENCY] * torch.cos(self.params[:, F.FREQUENCY] * x_mid)
+        amplitude, frequency = self.params[:, F.AMPLITUDE], self.params[:, F.FREQUENCY]
+        slope = amplitude * frequency * torch.cos(frequency * x_mid)
         return (step[:, 0] + slope * step[:, 1]) / torch.sqrt(1.0 + slope**2)
 
     def _lateral_offset(self) -> torch.Tensor:
