@@ -182,7 +182,7 @@ def robust_world() -> WorldConfig:
         # row map's far cells, and wider tilts in training cost Table 3 (docs/training.md)
         terrain=TerrainConfig(roll_deg=(0.0, ROUGH_TERRAIN.roll_deg), pitch_deg=(0.0, ROUGH_TERRAIN.pitch_deg)),
         # an action past the clip costs: without it half the seeds saturated into a bang-bang mode
-        reward=RewardConfig(centre_weight=0.5, action_bound_weight=1.0, progress="row"),
+        reward=RewardConfig(centre_weight=0.5, action_bound_weight=1.0),
     )
 
 
