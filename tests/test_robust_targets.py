@@ -6,6 +6,9 @@ import importlib.util
 import json
 from pathlib import Path
 
+import torch
+from tensordict import TensorDict
+
 from test_figures import checkpoint  # noqa: F401  (the module-scoped untrained-actor fixture)
 
 
@@ -47,3 +50,18 @@ def test_the_diagnosis_bins_validation_by_field_shape_and_probes_steering(checkp
     assert "by peak curvature (1/m)" in text and "the oracle on the same draws: 4/4" in text
     probes = [line for line in text.splitlines() if line.strip().startswith("heading")]
     assert len(probes) == 8 and all(len(line.split()) == 4 + 9 for line in probes)  # 2 headings x 4 spacings
+
+
+def test_the_bend_anatomy_reports_paths_crashes_and_a_mirror_averaged_actor(checkpoint, capsys):  # noqa: F811
+    script = load_script("bend_anatomy")
+    assert script.main([str(checkpoint), "--trials", "3", "--length", "4", "--mirror-average"]) == 0
+    text = capsys.readouterr().out
+    assert text.count("m per m of row (centre line 1.0645)") == 2  # f 2.6, A 0.2: the plain and the averaged actor
+    assert "0.35 m plants" in text and "0.90 m rows" in text
+    # the average of an actor and its mirror image is odd: the mirrored input gets the negated action
+    policy = script.load_policy(checkpoint)
+    averaged = script.MirrorAveraged(policy.actor, (30, 30), last_command=False)
+    maps = torch.rand(5, 2700)
+    mirrored = script.mirror_row_maps(maps, (30, 30))
+    act = [averaged(TensorDict({"policy": m}, batch_size=[5])) for m in (maps, mirrored)]
+    torch.testing.assert_close(act[1], -act[0])

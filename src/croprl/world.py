@@ -50,10 +50,9 @@ class RewardConfig:
     - centre_weight * (lateral offset / half the row spacing)^2 - action_bound_weight * max(|a| - 1, 0)^2.
 
     Progress is SPEC.md's distance along world x ("x"), or the step projected on the row's tangent
-    at the robot ("row"). At a constant speed progress along x pays for a flatter path than the
-    row's: the centre line of f = 2.6, A = 0.20 rows is 6.5 % longer than its x extent, and a policy
-    trained on x progress drove paths only 3 % longer there, cutting every bend (docs/training.md).
-    Along the tangent, following the row is what pays most. On straight rows the two are the same.
+    at the robot ("row"). At a constant speed progress along x pays a little for a flatter path than
+    the row's; along the tangent, following the row pays most. On straight rows the two are the same.
+    Policies trained on either cut the bends alike (docs/training.md, r20), so every world uses "x".
 
     The centring term is not the paper's (0 keeps its reward): progress alone pays a policy to stay
     off the stalks, not to stay near the centre line, and on tight curves the slack it leaves is the
