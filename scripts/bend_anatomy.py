@@ -12,7 +12,7 @@
    rate the centre line asks for there (speed x curvature).
 3. **Plants and rows:** the same field with 0.15, 0.25 and 0.35 m plants and 0.60 to 0.90 m rows.
 4. `--mirror-average`: parts 1 and 2 again for the actor averaged with its own mirror image,
-   (a(o) - a(mirror o)) / 2 (`croprl.symmetry.mirror_row_maps`): left and right bends then drive alike.
+   (a(o) - a(mirror o)) / 2 (`croprl.symmetry.mirror_actor_input`): left and right bends then drive alike.
 
 Every trial starts as SPEC.md's evaluation does; `--seed` draws the fields and starts.
 """
@@ -29,9 +29,8 @@ from tensordict import TensorDict
 
 from croprl.controllers.policy import load_policy
 from croprl.evaluation import evaluate_fields
-from croprl.policy_io import actor_input
 from croprl.ranges import as_pair
-from croprl.symmetry import mirror_row_maps
+from croprl.symmetry import mirror_actor_input
 from croprl.world import load_world
 
 
@@ -43,11 +42,7 @@ class MirrorAveraged(torch.nn.Module):
         self.actor, self.cells, self.last_command = actor, cells, last_command
 
     def forward(self, obs):
-        flat = obs["policy"]
-        if self.last_command:
-            mirrored = actor_input(mirror_row_maps(flat[:, :-1], self.cells), -flat[:, -1])
-        else:
-            mirrored = mirror_row_maps(flat, self.cells)
+        mirrored = mirror_actor_input(obs["policy"], self.cells, self.last_command)
         image = TensorDict({"policy": mirrored}, batch_size=obs.batch_size)
         return 0.5 * (self.actor(obs) - self.actor(image))
 

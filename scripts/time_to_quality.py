@@ -19,7 +19,7 @@ from pathlib import Path
 
 from croprl.checkpoint import load_checkpoint
 from croprl.controllers.policy import PolicyController
-from croprl.run_config import build_actor, reads_last_command, upgrade_config
+from croprl.run_config import build_actor, upgrade_config
 from croprl.sweep import run_sweep, table3_fields
 from croprl.world import load_world
 
@@ -46,8 +46,7 @@ def main(argv=None) -> int:
         actor.load_state_dict(payload["actor_state_dict"])
         actor.eval()
         start = time.time()
-        sweep = run_sweep({"deterministic": PolicyController(actor, sampled=False, seed=0,
-                                                            last_command=reads_last_command(cfg))}, world, fields,
+        sweep = run_sweep({"deterministic": PolicyController.for_run(actor, cfg, sampled=False, seed=0)}, world, fields,
                           args.trials, args.length, 0, cfg["env"]["history"], cfg["env"]["observation"])
         per_field = {name: round(r["summary"]["success"]["mean"] * args.trials)
                      for name, r in sweep["results"]["deterministic"].items()}

@@ -9,6 +9,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
+from croprl.symmetry import mirror_row_maps
 from test_figures import checkpoint  # noqa: F401  (the module-scoped untrained-actor fixture)
 
 
@@ -62,6 +63,6 @@ def test_the_bend_anatomy_reports_paths_crashes_and_a_mirror_averaged_actor(chec
     policy = script.load_policy(checkpoint)
     averaged = script.MirrorAveraged(policy.actor, (30, 30), last_command=False)
     maps = torch.rand(5, 2700)
-    mirrored = script.mirror_row_maps(maps, (30, 30))
+    mirrored = mirror_row_maps(maps, (30, 30))
     act = [averaged(TensorDict({"policy": m}, batch_size=[5])) for m in (maps, mirrored)]
     torch.testing.assert_close(act[1], -act[0])

@@ -57,6 +57,12 @@ PRIVILEGED_MIRROR = (-1.0,) * 9 + (1.0,)
 ROBOT_STREAM = 0x726F626F74  # seeds the per-environment robot draws apart from the fields'
 
 
+def row_slope(params: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
+    """(N,) dy/dx of each field's rows (every row is its centre line A sin(f x), shifted) at x."""
+    amplitude, frequency = params[:, F.AMPLITUDE], params[:, F.FREQUENCY]
+    return amplitude * frequency * torch.cos(frequency * x)
+
+
 @dataclass
 class EnvConfig:
     num_envs: int = 256
@@ -339,9 +345,7 @@ class CropRowEnv(VecEnv):
         step = self.pose[:, :2] - position_before
         if self.world.reward.progress == "x":
             return step[:, 0]
-        x_mid = position_before[:, 0] + step[:, 0] / 2
-        amplitude, frequency = self.params[:, F.AMPLITUDE], self.params[:, F.FREQUENCY]
-        slope = amplitude * frequency * torch.cos(frequency * x_mid)
+        slope = row_slope(self.params, position_before[:, 0] + step[:, 0] / 2)
         return (step[:, 0] + slope * step[:, 1]) / torch.sqrt(1.0 + slope**2)
 
     def _lateral_offset(self) -> torch.Tensor:
@@ -386,7 +390,7 @@ class CropRowEnv(VecEnv):
         """Low-dimensional true state for a critic: where the corridor is, relative to the robot."""
         x, y, yaw = self.pose.unbind(-1)
         a, f = self.params[:, F.AMPLITUDE], self.params[:, F.FREQUENCY]
-        tangent = torch.atan(a * f * torch.cos(f * x))
+        tangent = torch.atan(row_slope(self.params, x))
         ahead = torch.tensor([0.5, 1.0, 1.5, 2.0, 3.0], dtype=torch.float64, device=self.device)
         centre_ahead = a[:, None] * torch.sin(f[:, None] * (x[:, None] + ahead)) - y[:, None]
         features = [
@@ -455,7 +459,7 @@ class CropRowEnv(VecEnv):
             lateral, heading_deg = episode.train_lateral, episode.train_heading_deg
         a, f = self.params[ids, F.AMPLITUDE], self.params[ids, F.FREQUENCY]
         y = a * torch.sin(f * x) + (2 * u[:, 1] - 1) * lateral
-        yaw = torch.atan(a * f * torch.cos(f * x)) + (2 * u[:, 2] - 1) * math.radians(heading_deg)
+        yaw = torch.atan(row_slope(self.params[ids], x)) + (2 * u[:, 2] - 1) * math.radians(heading_deg)
         return torch.stack((x, y, yaw), dim=1)
 
     def _touching(self, ids: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:

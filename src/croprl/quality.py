@@ -20,7 +20,7 @@ import torch
 from croprl.checkpoint import load_checkpoint
 from croprl.controllers.policy import PolicyController
 from croprl.evaluation import evaluate
-from croprl.run_config import build_actor, reads_last_command, upgrade_config, world_of
+from croprl.run_config import build_actor, upgrade_config, world_of
 
 
 def meets_target(actor, cfg: dict, trials: int, length: float, seed: int = 7) -> tuple[bool, dict]:
@@ -28,7 +28,7 @@ def meets_target(actor, cfg: dict, trials: int, length: float, seed: int = 7) ->
     result = {}
     for name, field in (("straight", replace(world.field, amplitude=0.0)), ("training", world.field)):
         out = evaluate(
-            PolicyController(actor, sampled=True, seed=seed, last_command=reads_last_command(cfg)),
+            PolicyController.for_run(actor, cfg, sampled=True, seed=seed),
             world,
             field,
             trials=trials,

@@ -25,7 +25,7 @@ from croprl.controllers.policy import PolicyController
 from croprl.curriculum import blend, level_at
 from croprl.evaluation import evaluate
 from croprl.logger import CropRowLogger
-from croprl.run_config import make_env, reads_last_command, rsl_rl_config, world_of
+from croprl.run_config import make_env, rsl_rl_config, world_of
 from croprl.world import load_world
 
 
@@ -173,8 +173,7 @@ class CropRowRunner(OnPolicyRunner):
         scalars = {}
         for mode in ("deterministic", "sampled"):
             out = evaluate(
-                PolicyController(self.alg.get_policy(), sampled=mode == "sampled", seed=seed,
-                                 last_command=reads_last_command(cfg)),
+                PolicyController.for_run(self.alg.get_policy(), cfg, sampled=mode == "sampled", seed=seed),
                 world_of(cfg),
                 trials=e["trials"],
                 length=e["length"],

@@ -28,6 +28,14 @@ def mirror_row_maps(flat: torch.Tensor, cells: tuple[int, int]) -> torch.Tensor:
     return maps.flip(-1).reshape(flat.shape)
 
 
+def mirror_actor_input(flat: torch.Tensor, cells: tuple[int, int], last_command: bool) -> torch.Tensor:
+    """(B, width) actor inputs mirrored: each row map left to right, and the last action (odd in a, as
+    omega = clip(a, -1, 1) omega_max is) negated for an actor that reads it after the maps."""
+    if not last_command:
+        return mirror_row_maps(flat, cells)
+    return torch.cat((mirror_row_maps(flat[:, :-1], cells), -flat[:, -1:]), dim=1)
+
+
 def mirror(env, obs: TensorDict | None = None, actions: torch.Tensor | None = None):
     """rsl-rl's data_augmentation_func: (obs with its mirror images appended, actions likewise).
 
@@ -44,10 +52,8 @@ def mirror(env, obs: TensorDict | None = None, actions: torch.Tensor | None = No
         cells = (row_map.cells_x, row_map.cells_y)
         mirrored = {}
         for key, value in obs.items():
-            if key == "policy" and env.cfg.last_command:  # the maps, then the last action: odd in a
-                mirrored[key] = torch.cat((mirror_row_maps(value[:, :-1], cells), -value[:, -1:]), dim=1)
-            elif key == "policy":
-                mirrored[key] = mirror_row_maps(value, cells)
+            if key == "policy":
+                mirrored[key] = mirror_actor_input(value, cells, env.cfg.last_command)
             elif key == "privileged":
                 mirrored[key] = value * torch.tensor(PRIVILEGED_MIRROR, dtype=value.dtype, device=value.device)
             else:

@@ -28,7 +28,7 @@ from croprl import presets
 from croprl.checkpoint import CheckpointError, load_checkpoint
 from croprl.controllers.policy import PolicyController
 from croprl.evaluation import evaluate
-from croprl.run_config import reads_last_command, upgrade_config, world_of
+from croprl.run_config import upgrade_config, world_of
 from croprl.runner import CropRowRunner
 
 # ----------------------------------------------------------------------------------------------
@@ -138,7 +138,7 @@ def final_report(runner: CropRowRunner, run_dir: Path) -> dict:
     for name, field in fields.items():
         for mode in ("sampled", "deterministic"):
             out = evaluate(
-                PolicyController(actor, sampled=mode == "sampled", seed=1, last_command=reads_last_command(cfg)),
+                PolicyController.for_run(actor, cfg, sampled=mode == "sampled", seed=1),
                 world,
                 field,
                 trials=e["trials"],

@@ -29,6 +29,11 @@ class PolicyController:
         self.generator = torch.Generator().manual_seed(seed)
         self.last_action: torch.Tensor | None = None
 
+    @classmethod
+    def for_run(cls, actor, cfg: dict, sampled: bool, seed: int = 0) -> PolicyController:
+        """The controller of an actor that the run `cfg` trained: it feeds what that run's actor read."""
+        return cls(actor, sampled=sampled, seed=seed, last_command=reads_last_command(cfg))
+
     def reset(self, num_envs: int, device) -> None:
         self.generator = torch.Generator().manual_seed(self.seed)
         self.last_action = torch.zeros(num_envs, device=device) if self.last_command else None
@@ -74,7 +79,7 @@ class LoadedPolicy:
         return reads_last_command(self.config)
 
     def controller(self, sampled: bool, seed: int = 0) -> PolicyController:
-        return PolicyController(self.actor, sampled=sampled, seed=seed, last_command=self.last_command)
+        return PolicyController.for_run(self.actor, self.config, sampled=sampled, seed=seed)
 
 
 def checkpoint_path(path: str | Path) -> Path:
