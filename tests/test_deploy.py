@@ -49,6 +49,35 @@ def test_replayed_bag_gives_the_simulators_row_maps_and_omega(sim):
     assert result["max_abs_delta_omega"] < 1e-5
 
 
+def test_a_policy_in_units_of_the_row_spacing_drives_at_its_fields_spacing(tmp_path):
+    """A policy whose row maps are in units of the row spacing, on 0.85 m rows: told the field's
+    spacing, the robot's replay makes the simulator's maps and commands; not told it, the follower
+    is refused at start, naming the setting."""
+    from croprl.export import export_policy
+    from croprl.sim2robot.parity import record_sim
+    from croprl.sim2robot.random_policy import small_checkpoint
+
+    checkpoint = small_checkpoint(
+        tmp_path / "policy.pt", seed=3, field={"amplitude": 0.0, "row_spacing": 0.85},
+        row_map={"spacing_reference": 0.70},
+    )
+    onnx_path, json_path = export_policy(checkpoint, tmp_path / "export")
+    assert json.loads(json_path.read_text())["row_map"]["spacing_reference"] == 0.70
+    record = record_sim(checkpoint, tmp_path / "bag", scans=12)
+    assert record.row_spacing == 0.85
+    result = compare(record, onnx_path)
+    assert result["identical_row_maps"] == result["scans"] == len(record.omega) >= 10
+    assert result["max_abs_delta_omega"] < 1e-5
+    with pytest.raises(DeployConfigError, match="give the field's row spacing"):
+        RowFollower(onnx_path)
+    with pytest.raises(DeployConfigError, match="row_spacing must be"):
+        RowFollower(onnx_path, row_spacing=-0.85)
+    # at another spacing the same scan is another map: the setting matters
+    xyz, ring = xyz_ring(next(iter(read_scans(record.bag))).cloud)
+    wrong = RowFollower(onnx_path, row_spacing=0.70).preprocess(xyz, ring)
+    assert not np.array_equal(wrong, record.maps[0])
+
+
 def test_db3_and_mcap_and_both_velodyne_layouts_replay_alike(sim, tmp_path):
     record, onnx_path, _, scans = sim
     recorded = [(s.stamp, *_xyz(s)) for s in scans]

@@ -235,6 +235,30 @@ def test_culled_cast_gives_the_full_casts_row_map(roi, tilted):
         assert full_maps.sum() > 0
 
 
+@pytest.mark.parametrize("tilted", [False, True], ids=["level", "mixed-tilts"])
+def test_a_row_map_in_units_of_the_row_spacing_is_one_map_on_both_casters(tilted):
+    """A batch of fields from 0.55 to 0.90 m rows, each scan mapped at its own row spacing: the CPU
+    kernel, the PyTorch path and both culled casts give the same maps, phi of the points at each
+    field's spacing, and a wide row spacing's map reaches past the paper's 1.5 m to each side."""
+    lidar = Lidar(LidarConfig(max_range=10.0))
+    params, seeds = make_fields(F.FieldConfig(row_spacing=(0.55, 0.90), frequency=2.2), 6, seed=2)
+    poses = corridor_poses(6, 0.2, 2.2)
+    keys = torch.arange(6) + 40
+    roi = RowMapConfig(spacing_reference=0.70)
+    scan = dict(row_map=roi, tilt=MIXED_TILTS if tilted else None)
+    p_numba, m_numba = lidar.update(params, seeds, poses, keys, backend="numba", **scan)
+    _, m_torch = lidar.update(params, seeds, poses, keys, backend="torch", **scan)
+    assert torch.equal(m_numba, m_torch)
+    assert torch.equal(row_map(p_numba, roi, params[:, F.ROW_SPACING]), m_numba)
+    for backend in ("numba", "torch"):
+        _, m_culled = lidar.update(params, seeds, poses, keys, points=False, backend=backend, **scan)
+        assert torch.equal(m_numba, m_culled)
+    fixed = row_map(p_numba, RowMapConfig())
+    wide = int(params[:, F.ROW_SPACING].argmax())
+    assert params[wide, F.ROW_SPACING] > 0.8 and not torch.equal(fixed[wide], m_numba[wide])
+    assert cull_box(LidarConfig(), roi, row_spacing=0.9)[3] > 0.9 / 0.7 * 1.5
+
+
 def test_cull_box_holds_the_region_and_the_sensor():
     box = cull_box(LidarConfig(), RowMapConfig())
     margin = NOISE_CLIP * 0.01

@@ -253,6 +253,85 @@ def test_lidar_maps_equal_row_map_of_its_points():
 
 
 # ---------------------------------------------------------------------------------------------
+# A row map in units of the row spacing
+# ---------------------------------------------------------------------------------------------
+
+PER_SPACING = RowMapConfig(spacing_reference=0.70)
+
+
+def row_cloud(row_spacing: float) -> np.ndarray:
+    """Straight rows 0.5 and 1.5 row spacings to each side of the sensor, a point every 5 cm of them,
+    at four heights."""
+    xs = np.arange(0.025, 3.0, 0.05)
+    ys = row_spacing * np.array([-1.5, -0.5, 0.5, 1.5])
+    zs = np.array([-0.15, -0.05, 0.05, 0.15])
+    return np.stack(np.meshgrid(xs, ys, zs, indexing="ij"), axis=-1).reshape(-1, 3).astype(np.float32)
+
+
+def test_at_its_reference_spacing_the_map_is_the_papers():
+    """At spacing_reference the lateral cells are delta wide: the very map of the paper's fixed
+    cells, border points included, in NumPy and PyTorch."""
+    pts = border_cloud()
+    np.testing.assert_array_equal(row_map(pts, PER_SPACING, 0.70), row_map(pts))
+    assert torch.equal(row_map(torch.from_numpy(pts), PER_SPACING, torch.tensor(0.70)), row_map(torch.from_numpy(pts)))
+
+
+def test_rows_fall_in_the_same_cells_at_every_row_spacing():
+    """Corn at 0.90 m and vegetables at 0.55 m: in the paper's fixed cells their rows are in other
+    columns; in units of the row spacing the same ones (those of the 0.70 m rows)."""
+    columns = {}
+    for spacing in (0.55, 0.70, 0.90):
+        fixed = row_map(row_cloud(spacing)).sum(axis=0) > 0
+        scaled = row_map(row_cloud(spacing), PER_SPACING, spacing).sum(axis=0) > 0
+        columns[spacing] = (np.flatnonzero(fixed).tolist(), np.flatnonzero(scaled).tolist())
+    assert columns[0.70][1] == columns[0.70][0] == [4, 11, 18, 25]
+    assert columns[0.55][1] == columns[0.90][1] == [4, 11, 18, 25]
+    assert columns[0.55][0] != columns[0.70][0] and columns[0.90][0] != columns[0.70][0]
+
+
+def test_a_batch_reads_one_row_spacing_per_cloud():
+    """Each cloud of a batch is mapped at its own field's spacing, and the kernel's per-point path
+    (one row of float32_constants per scan) gives the same maps."""
+    from croprl.lidar.kernels import accumulate_point, occupancy_from_bits
+
+    spacings = np.array([0.55, 0.70, 0.90])
+    clouds = np.stack([row_cloud(s) for s in spacings])
+    maps = row_map(clouds, PER_SPACING, spacings)
+    for cloud_, spacing, mapped in zip(clouds, spacings, maps, strict=True):
+        np.testing.assert_array_equal(mapped, row_map(cloud_, PER_SPACING, spacing))
+    torch_maps = row_map(torch.from_numpy(clouds), PER_SPACING, torch.from_numpy(spacings))
+    np.testing.assert_array_equal(torch_maps.numpy(), maps)
+    constants = PER_SPACING.float32_constants(spacings)
+    assert constants.shape == (3, 5) and constants.dtype == np.float32
+    for cloud_, row, mapped in zip(clouds, constants, maps, strict=True):
+        bits = np.zeros(900, dtype=np.int64)
+        for x, y, z in cloud_:
+            accumulate_point(bits, x, y, z, row, 30, 30, 4)
+        out = np.empty((30, 30), dtype=np.float32)
+        occupancy_from_bits(bits, 4, out)
+        np.testing.assert_array_equal(out, mapped)
+
+
+def test_the_papers_cells_read_no_row_spacing():
+    """A fixed-cell map is the same whatever row spacing it is handed."""
+    pts = row_cloud(0.9)
+    np.testing.assert_array_equal(row_map(pts, CFG, 0.9), row_map(pts))
+
+
+@pytest.mark.parametrize("spacing, message", [(None, "give the field's row spacing"), (0.0, "> 0"),
+                                              (float("nan"), "> 0"), (np.array([0.7, 0.8]), "one per cloud")])
+def test_a_map_in_units_of_the_row_spacing_needs_a_row_spacing(spacing, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        row_map(row_cloud(0.7), PER_SPACING, spacing)
+
+
+@pytest.mark.parametrize("reference", [0.0, -0.7, float("nan"), True, "0.7"])
+def test_a_spacing_reference_must_be_a_row_spacing(reference):
+    with pytest.raises(ValueError, match="spacing_reference"):
+        RowMapConfig(spacing_reference=reference)
+
+
+# ---------------------------------------------------------------------------------------------
 # Deployment and configuration
 # ---------------------------------------------------------------------------------------------
 

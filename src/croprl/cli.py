@@ -203,6 +203,10 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("recording", help="rosbag2 directory, .db3/.mcap file, .pcd file or directory of .pcd")
     replay.add_argument("--policy", required=True, help="policy.onnx (its policy.json beside it) or their directory")
     replay.add_argument("--topic", default=None, help="PointCloud2 topic (default: the recording's only one)")
+    replay.add_argument(
+        "--row-spacing", type=float, default=None,
+        help="m, the field's row spacing: needed by a policy whose row map is in units of it",
+    )
     replay.add_argument("--out", default=None, help="output prefix: PREFIX.csv, PREFIX.gif (default: RECORDING-replay)")
     replay.add_argument("--gif-frames", type=int, default=150, help="at most this many frames in the GIF")
     replay.add_argument("--no-gif", action="store_true", help="write the CSV only (the GIF needs matplotlib)")

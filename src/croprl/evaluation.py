@@ -19,6 +19,7 @@ from croprl import field as F
 from croprl._threads import torch_threads
 from croprl.controllers import Observation
 from croprl.env import CropRowEnv, EnvConfig
+from croprl.ranges import as_pair
 from croprl.world import WorldConfig
 
 
@@ -202,7 +203,8 @@ def _sensor_for(controller, world: WorldConfig) -> WorldConfig:
     if reach is None:
         return world
     rm = world.row_map
-    roi = math.hypot(max(abs(rm.x_min), abs(rm.x_min + rm.x_length)), max(abs(rm.y_min), abs(rm.y_min + rm.y_length)))
+    y_lo, y_hi = rm.lateral_extent(max(as_pair(world.field.row_spacing)))
+    roi = math.hypot(max(abs(rm.x_min), abs(rm.x_min + rm.x_length)), max(abs(y_lo), abs(y_hi)))
     limit = max(float(reach), roi + 0.5)
     if limit >= world.lidar.max_range:
         return world

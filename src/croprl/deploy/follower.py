@@ -87,6 +87,8 @@ class RowFollower:
         watchdog: WatchdogConfig | None = None,  # None: WatchdogConfig()
         threads: int = 1,
         mount_height: float | None = None,  # m, this robot's sensor height, checked against training's at once
+        # m, the field's row spacing (a farm setting): needed by a policy whose row map is in units of it
+        row_spacing: float | None = None,
     ):
         watchdog = WatchdogConfig() if watchdog is None else watchdog
         if not isinstance(watchdog, WatchdogConfig):
@@ -97,6 +99,7 @@ class RowFollower:
         self.watchdog = watchdog
         cfg = self.config
         self._check_mount(cfg, mount_height)
+        self.row_spacing = _check_row_spacing(cfg, row_spacing)
         self.session = _session(self.model_path, threads)
         self._check_model(cfg)
         self._input = self.session.get_inputs()[0].name
@@ -189,7 +192,7 @@ class RowFollower:
                 f"{ground.height:.3f} m above it, the policy was trained at {cfg.sensor.mount_height:.2f} m "
                 f"(tolerance {dog.ground.tolerance:g} m): mount the sensor at the trained height",
             )
-        frame = row_map(selected, cfg.row_map)
+        frame = row_map(selected, cfg.row_map, self.row_spacing)
         occupied = int(np.count_nonzero(frame))
         if occupied < dog.min_occupied_cells:
             raise ScanError(
@@ -281,6 +284,22 @@ class RowFollower:
         self.stop_reason = reason
         self._frames = None  # the next usable scan starts a fresh history
         return STOP
+
+
+def _check_row_spacing(cfg: DeployConfig, row_spacing: float | None) -> float | None:
+    """The row spacing the follower draws its maps at; a clear error for a policy that needs one and
+    was not given it, or for one that is not a distance."""
+    if row_spacing is not None:
+        number = isinstance(row_spacing, int | float) and not isinstance(row_spacing, bool)
+        if not (number and math.isfinite(row_spacing) and row_spacing > 0):
+            raise DeployConfigError(f"row_spacing must be a finite distance > 0 in metres, got {row_spacing!r}")
+    if cfg.row_map.per_row_spacing and row_spacing is None:
+        raise DeployConfigError(
+            f"this policy reads row maps in units of the row spacing (trained at {cfg.row_map.spacing_reference:g} m "
+            "as one unit): give the field's row spacing (RowFollower(row_spacing=...), the node's row_spacing "
+            "parameter, --row-spacing)"
+        )
+    return float(row_spacing) if row_spacing is not None else None
 
 
 def _coordinates(points, ring) -> tuple[np.ndarray, np.ndarray | None]:

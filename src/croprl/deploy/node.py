@@ -5,8 +5,9 @@
 Parameters: `policy` (the exported .onnx, its .json beside it), `cloud_topic` (/velodyne_points),
 `cmd_topic` (/cmd_vel), `watchdog_rate` (Hz, how often staleness is checked and a stop re-sent),
 `scan_timeout` (s), `min_points`, `min_occupied_cells`, `mount_height` (m, this robot's sensor height,
-checked at start; < 0: only the per-scan ground check), `reliable` (subscribe RELIABLE instead of the
-sensor-data best-effort QoS).
+checked at start; < 0: only the per-scan ground check), `row_spacing` (m, the field's row spacing, a farm
+setting: needed by a policy whose row map is in units of it; < 0: none given), `reliable` (subscribe
+RELIABLE instead of the sensor-data best-effort QoS).
 
 Scans are timed by their arrival on the node's clock, so the watchdog and the history gaps use one
 clock whatever the driver stamps. Nothing a message contains can stop the node: a cloud that does
@@ -49,6 +50,7 @@ class RowFollowerNode(Node):
         min_points = int(self.declare_parameter("min_points", WatchdogConfig.min_points).value)
         min_cells = int(self.declare_parameter("min_occupied_cells", WatchdogConfig.min_occupied_cells).value)
         mount_height = float(self.declare_parameter("mount_height", -1.0).value)
+        row_spacing = float(self.declare_parameter("row_spacing", -1.0).value)
         reliable = bool(self.declare_parameter("reliable", False).value)
         if not policy:
             raise DeployConfigError("parameter 'policy' is empty: pass --ros-args -p policy:=/path/to/policy.onnx")
@@ -58,10 +60,13 @@ class RowFollowerNode(Node):
             raise DeployConfigError(
                 f"parameter 'mount_height' must be a finite number (< 0: unchecked), got {mount_height}"
             )
+        if not math.isfinite(row_spacing):
+            raise DeployConfigError(f"parameter 'row_spacing' must be a finite number (< 0: none), got {row_spacing}")
         self.follower = RowFollower(
             policy,
             WatchdogConfig(scan_timeout=timeout, min_points=min_points, min_occupied_cells=min_cells),
             mount_height=mount_height if mount_height >= 0 else None,
+            row_spacing=row_spacing if row_spacing >= 0 else None,
         )
         qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE) if reliable else qos_profile_sensor_data
         self.publisher = self.create_publisher(Twist, cmd_topic, 10)

@@ -96,7 +96,7 @@ def write_gif(steps: list[ReplayStep], follower: RowFollower, path: Path, max_fr
 
 
 def run(args) -> int:
-    follower = RowFollower(args.policy)
+    follower = RowFollower(args.policy, row_spacing=args.row_spacing)
     steps = list(replay(args.recording, follower, args.topic, notes=lambda note: print(f"checked {note}")))
     if not steps:
         raise ValueError(f"{args.recording} holds no scans on {args.topic or 'any PointCloud2 topic'}")

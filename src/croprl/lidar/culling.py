@@ -23,9 +23,12 @@ from croprl.lidar.pattern import RayPattern
 from croprl.rowmap import RowMapConfig
 
 
-def cull_box(cfg: LidarConfig, row_map: RowMapConfig | None, tilt_angle: float = 0.0) -> np.ndarray:
+def cull_box(
+    cfg: LidarConfig, row_map: RowMapConfig | None, tilt_angle: float = 0.0, row_spacing: float | None = None
+) -> np.ndarray:
     """Level-frame horizontal box (x_lo, x_hi, y_lo, y_hi), m, holding every hit that can matter to
-    a batch whose sensors are tilted by at most `tilt_angle` (rad, the largest rotation angle).
+    a batch whose sensors are tilted by at most `tilt_angle` (rad, the largest rotation angle) and
+    whose rows are at most `row_spacing` apart (m; read by a row map in units of the row spacing).
 
     For a full scan: the disc of max_range. For row maps only: the hull of the sensor and the
     region of interest, grown by the largest range noise drawn (so a noisy point that lands inside the
@@ -40,8 +43,9 @@ def cull_box(cfg: LidarConfig, row_map: RowMapConfig | None, tilt_angle: float =
     margin = NOISE_CLIP * cfg.max_value("range_noise_std") + 1e-6
     x_lo = min(0.0, row_map.x_min) - margin
     x_hi = max(0.0, row_map.x_min + row_map.x_length) + margin
-    y_lo = min(0.0, row_map.y_min) - margin
-    y_hi = max(0.0, row_map.y_min + row_map.y_length) + margin
+    y_min, y_max = row_map.lateral_extent(row_spacing)
+    y_lo = min(0.0, y_min) - margin
+    y_hi = max(0.0, y_max) + margin
     corners = itertools.product((x_lo, x_hi), (y_lo, y_hi), (row_map.z_min - margin, row_map.z_max + margin))
     farthest = max(math.sqrt(x * x + y * y + z * z) for x, y, z in corners)
     shift = 2.0 * math.sin(0.5 * tilt_angle) * farthest

@@ -479,11 +479,12 @@ def ray_point(hit, rng, cos_el, sin_el, cos_az, sin_az):
 @step
 def write_returns(e, depth, limit, horizontal, noise_key, rays, lidar_scalars, points_out, bits, map_spec):
     """Every ray's return as a sensor-frame float32 point (NaN for none): into points_out[e] and/or
-    the row map's voxel bits, as map_spec = (row-map float32 constants, levels, want points, want
-    row map, cells_x, cells_y) asks."""
+    the row map's voxel bits, as map_spec = (row-map float32 constants (N, 5), one row per scan,
+    levels, want points, want row map, cells_x, cells_y) asks."""
     map_constants, map_levels, want_points, want_map, cells_x, cells_y = map_spec
     _, cos_el, sin_el, cos_az, sin_az = rays  # once per scan, as in splat_plants
     min_range, noise_std, dropout = lidar_scalars[2], lidar_scalars[3], lidar_scalars[4]
+    constants = map_constants[e]  # this scan's: a row map in units of the row spacing reads its field's
     channels = cos_el.shape[0]
     for m in range(depth.shape[0]):
         for k in range(channels):
@@ -493,7 +494,7 @@ def write_returns(e, depth, limit, horizontal, noise_key, rays, lidar_scalars, p
             )
             x, y, z = ray_point(hit, rng, cos_el[k], sin_el[k], cos_az[m], sin_az[m])
             if hit and want_map:
-                accumulate_point(bits, x, y, z, map_constants, cells_x, cells_y, map_levels)
+                accumulate_point(bits, x, y, z, constants, cells_x, cells_y, map_levels)
             if want_points:
                 points_out[e, ray, 0] = x
                 points_out[e, ray, 1] = y

@@ -15,15 +15,18 @@ import math
 import numpy as np
 import torch
 
+from croprl import field as F
 from croprl.lidar import kernels, torch_cast
 from croprl.lidar.config import DROPOUT_PROB, MOUNT_HEIGHT, RANGE_NOISE_STD, LidarConfig, sensor_params
 from croprl.lidar.culling import cull_box, hit_limits
 from croprl.lidar.pattern import elevations, ray_pattern, ring_of_points, rotation_angles
-from croprl.rowmap import RowMapConfig
+from croprl.rowmap import RowMapConfig, batch_constants
 
 # rad: a batch's largest tilt is rounded up to a multiple of this for its cull box (a larger box is
 # as exact), so that a tilt that changes every step gives a few boxes and their cached hit limits
 TILT_ANGLE_STEP = math.radians(0.25)
+# m: so is the widest row spacing, for a row map in units of the row spacing
+ROW_SPACING_STEP = 0.05
 STEEPEST_RAY_DEG = 89.0  # deg from the horizontal: a steeper tilted ray has no useful horizontal direction
 ORTHONORMAL_TOLERANCE = 1e-9  # of a tilt's R^T R - I: a tilt must be a rotation
 
@@ -77,7 +80,7 @@ class Lidar:
         poses = sensor_poses(robot_poses.double(), self.cfg)
         n = params.shape[0]
         tilts, tilted, tilt_angle = self._tilts(tilt, n)
-        box = cull_box(self.cfg, row_map if not points else None, tilt_angle)
+        box = cull_box(self.cfg, row_map if not points else None, tilt_angle, _widest_rows(params, row_map))
         if sensors is None:
             sensors = torch.as_tensor(np.tile(self._nominal, (n, 1)), device=params.device)
         if backend == "torch":
@@ -117,7 +120,10 @@ class Lidar:
         cells = row_map.shape if row_map is not None else (1, 1)
         points_out = np.empty((n if points else 1, self.cfg.num_points if points else 1, 3), dtype=np.float32)
         map_out = np.empty((n if row_map is not None else 1, *cells), dtype=np.float32)
-        constants = row_map.float32_constants() if row_map is not None else np.zeros(4, np.float32)
+        if row_map is not None:  # each scan's own: a row map in units of the row spacing reads its field's
+            constants = batch_constants(row_map, params[:, F.ROW_SPACING].detach().cpu().numpy(), (n,))
+        else:
+            constants = np.zeros((n, 5), np.float32)
         levels = row_map.levels if row_map is not None else 1
         kernels.cast_kernel(
             params.detach().cpu().numpy(),
@@ -154,3 +160,12 @@ class Lidar:
             horizontal = np.ascontiguousarray(np.broadcast_to(self.rays.cos_el, limit.shape))
             self._limits[key] = (np.ascontiguousarray(limit), limit_max, horizontal)
         return self._limits[key]
+
+
+def _widest_rows(params: torch.Tensor, row_map: RowMapConfig | None) -> float | None:
+    """The batch's widest row spacing rounded up to ROW_SPACING_STEP, m, for a row map in units of
+    the row spacing (its cull box); None for any other."""
+    if row_map is None or not row_map.per_row_spacing or params.shape[0] == 0:
+        return None
+    widest = float(params[:, F.ROW_SPACING].max())
+    return math.ceil(widest / ROW_SPACING_STEP - 1e-9) * ROW_SPACING_STEP

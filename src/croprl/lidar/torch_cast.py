@@ -63,7 +63,7 @@ def scan(
             points[part] = _cast_chunk(
                 cfg, rays, params[part], seeds[part], poses[part], noise_keys[part], box, sensors[part], tilt
             )
-    maps = row_map(points, row_map_cfg) if row_map_cfg is not None else None
+    maps = row_map(points, row_map_cfg, params[:, F.ROW_SPACING]) if row_map_cfg is not None else None
     return points, maps
 
 

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from croprl import field as F
 from croprl.controllers.policy import load_policy
 from croprl.deploy.follower import RowFollower
 from croprl.deploy.recordings import write_bag
@@ -38,6 +39,7 @@ class SimRecord:
     maps: list[np.ndarray]  # the simulator's row map of each scan
     omega: list[float]  # rad/s, what the policy commanded inside the simulator
     bag: Path
+    row_spacing: float  # m, the recorded field's: the farm setting a robot would be given
 
 
 def record_sim(
@@ -68,12 +70,13 @@ def record_sim(
         stamps.append(stamp)
         maps.append(step.observation.row_maps[0, -1].numpy().copy())
         omegas.append(float(step.omega[0]))
-    return SimRecord(stamps, maps, omegas, write_bag(bag, recorded, storage=storage))
+    row_spacing = float(env.params[0, F.ROW_SPACING])
+    return SimRecord(stamps, maps, omegas, write_bag(bag, recorded, storage=storage), row_spacing)
 
 
 def compare(record: SimRecord, exported: str | Path) -> dict:
     """Replay the recorded bag through RowFollower; the figures of its agreement with the simulator."""
-    steps = list(replay(record.bag, RowFollower(exported)))
+    steps = list(replay(record.bag, RowFollower(exported, row_spacing=record.row_spacing)))
     if len(steps) != len(record.omega):
         raise AssertionError(f"replay gave {len(steps)} commands for {len(record.omega)} recorded scans")
     delta = [abs(s.command.omega - w) for s, w in zip(steps, record.omega, strict=True)]

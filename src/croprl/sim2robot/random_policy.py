@@ -17,13 +17,15 @@ from croprl.run_config import build_actor
 
 def small_checkpoint(
     path: str | Path, seed: int = 0, hidden: tuple[int, ...] = (64, 32), field: dict | None = None,
-    last_command: bool = False,
+    last_command: bool = False, row_map: dict | None = None,
 ):
     """A randomly initialised actor in the cpu preset's format, saved as a checkpoint at `path`;
-    `field` overrides the world's field parameters ({"amplitude": 0.0}, say); `last_command`, an
-    actor that also reads its last action (`env.last_command`)."""
+    `field` and `row_map` override the world's field and row-map parameters ({"amplitude": 0.0},
+    {"spacing_reference": 0.7}, say); `last_command`, an actor that also reads its last action
+    (`env.last_command`)."""
     overrides = {"actor.hidden_dims": list(hidden), "env.last_command": last_command,
-                 **{f"world.field.{k}": v for k, v in (field or {}).items()}}
+                 **{f"world.field.{k}": v for k, v in (field or {}).items()},
+                 **{f"world.row_map.{k}": v for k, v in (row_map or {}).items()}}
     cfg = presets.resolve("cpu", overrides)
     torch.manual_seed(seed)
     actor = build_actor(cfg)
