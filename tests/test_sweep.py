@@ -64,3 +64,30 @@ def test_eval_errors_name_what_is_wrong(tmp_path, capsys):
     if not torch.cuda.is_available():
         assert main(["eval", "--controller", "geometric", "--device", "cuda"]) == 2
         assert "no CUDA device" in capsys.readouterr().err
+
+
+def test_a_policy_judged_in_another_world_reads_its_own_row_map(tmp_path):
+    """A policy's row map is its preprocessing, not the world's: one trained on maps in units of the
+    row spacing, judged in the `clean` world (the paper's fixed cells, and no range noise so that
+    the maps can be drawn again here), still gets its own maps, drawn at each trial's row spacing."""
+    from croprl import field as F
+    from croprl.controllers.policy import load_policy
+    from croprl.evaluation import evaluation_env
+    from croprl.rowmap import row_map
+    from croprl.sim2robot.random_policy import small_checkpoint
+    from croprl.world import make_world
+
+    checkpoint = small_checkpoint(tmp_path / "policy.pt", row_map={"spacing_reference": 0.70})
+    controller = load_policy(checkpoint).controller(sampled=False)
+    judge = make_world("clean")
+    assert judge.row_map.spacing_reference is None and controller.row_map.spacing_reference == 0.70
+    fields = {"0.90 m rows": FieldConfig(row_spacing=0.90, amplitude=0.0)}
+    env, _ = evaluation_env(controller, judge, fields, trials=2, length=5.0, seed=0, history=3,
+                            observation="row_map", device="cpu")
+    assert env.cfg.world.row_map == controller.row_map
+    env.reset()
+    with torch.inference_mode():
+        points, _ = env.lidar.update(env.params, env.seeds, env.pose, torch.arange(2), points=True)
+    fixed = row_map(points, judge.row_map)
+    assert torch.equal(env.history[:, -1], row_map(points, controller.row_map, env.params[:, F.ROW_SPACING]))
+    assert not torch.equal(env.history[:, -1], fixed)

@@ -178,7 +178,7 @@ def evaluation_env(
     env = CropRowEnv(
         EnvConfig(
             num_envs=trials * len(names),
-            world=_sensor_for(controller, world),
+            world=_world_for(controller, world),
             fields=configs,
             history=history,
             observation=observation,
@@ -191,6 +191,16 @@ def evaluation_env(
         )
     )
     return env, names
+
+
+def _world_for(controller, world: WorldConfig) -> WorldConfig:
+    """`world` as `controller` reads it: a trained policy's own row map (`row_map`: preprocessing is
+    part of the policy, whichever world judges it), and a scan cast only as far as its raw points
+    are read (`points_range`, m)."""
+    row_map = getattr(controller, "row_map", None)
+    if row_map is not None and row_map != world.row_map:
+        world = replace(world, row_map=row_map)
+    return _sensor_for(controller, world)
 
 
 def _sensor_for(controller, world: WorldConfig) -> WorldConfig:

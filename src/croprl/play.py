@@ -28,7 +28,8 @@ DPI = 80
 def _world(loaded, world_name: str | None, field_overrides: dict | None) -> WorldConfig:
     """The run's world as its checkpoint saved it (or the world `world_name` names, a built-in or a
     file), with `field_overrides` on its field."""
-    world = load_world(world_name) if world_name else loaded.world
+    # the row map is the policy's own preprocessing, whichever world it drives in
+    world = replace(load_world(world_name), row_map=loaded.world.row_map) if world_name else loaded.world
     try:
         world.field = replace(world.field, **(field_overrides or {}))
     except TypeError as error:  # an unknown FieldConfig parameter
@@ -70,7 +71,7 @@ def _rollout(loaded, world: WorldConfig, length: float, seed: int, sampled: bool
         if env.cfg.observation == "row_map":
             steps["row_map"].append(env.history[0, -1].cpu().numpy().copy())
         else:  # a raw-point policy: show the row map its scan would have made
-            steps["row_map"].append(row_map(points, world.row_map))
+            steps["row_map"].append(row_map(points, world.row_map, float(env.params[0, F.ROW_SPACING])))
         steps["omega"].append(omega)
 
     record(0.0)

@@ -11,6 +11,7 @@ from tensordict import TensorDict
 
 from croprl.checkpoint import CheckpointError, load_checkpoint
 from croprl.policy_io import actor_input
+from croprl.rowmap import RowMapConfig
 from croprl.run_config import build_actor, reads_last_command, upgrade_config, world_of
 from croprl.world import WorldConfig
 
@@ -20,19 +21,28 @@ class PolicyController:
 
     An actor trained with `env.last_command` also reads its own last action: the controller keeps
     it, as the robot's runtime does (`croprl.deploy.RowFollower`), and appends it to the env's row
-    maps with the env's own code (`policy_io.actor_input`), 0 at the start of a rollout."""
+    maps with the env's own code (`policy_io.actor_input`), 0 at the start of a rollout.
+
+    `row_map` is the row map the actor was trained on: part of the policy, as its policy.json is on
+    the robot, so that an evaluation in another world still draws the maps it reads (None: the
+    world's)."""
 
     needs_points = False
 
-    def __init__(self, actor, sampled: bool, seed: int = 0, last_command: bool = False):
+    def __init__(
+        self, actor, sampled: bool, seed: int = 0, last_command: bool = False, row_map: RowMapConfig | None = None
+    ):
         self.actor, self.sampled, self.seed, self.last_command = actor, sampled, seed, last_command
+        self.row_map = row_map
         self.generator = torch.Generator().manual_seed(seed)
         self.last_action: torch.Tensor | None = None
 
     @classmethod
     def for_run(cls, actor, cfg: dict, sampled: bool, seed: int = 0) -> PolicyController:
         """The controller of an actor that the run `cfg` trained: it feeds what that run's actor read."""
-        return cls(actor, sampled=sampled, seed=seed, last_command=reads_last_command(cfg))
+        return cls(
+            actor, sampled=sampled, seed=seed, last_command=reads_last_command(cfg), row_map=world_of(cfg).row_map
+        )
 
     def reset(self, num_envs: int, device) -> None:
         self.generator = torch.Generator().manual_seed(self.seed)
