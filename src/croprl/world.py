@@ -148,7 +148,8 @@ def robust_world() -> WorldConfig:
     robot drawn can turn (peak curvature A f^2 <= 1.4 1/m; Table 3's hardest is 1.35), corn to
     vegetable row and plant spacings, gaps, growth stages from short bare stalks to tall leafy ones,
     robots around the default (and MuJoCo's lag 0.05 s and gain 1.0), sensor mounts +-5 cm and
-    +-1 deg, and ground from level to as rough as the `rough` world's."""
+    +-1 deg, and ground from level to as rough as the `rough` world's; its row maps are in units of
+    the row spacing (a policy trained in it needs its field's spacing on the robot)."""
     return WorldConfig(
         name="robust",
         field=FieldConfig(
@@ -182,6 +183,10 @@ def robust_world() -> WorldConfig:
         terrain=TerrainConfig(roll_deg=(0.0, ROUGH_TERRAIN.roll_deg), pitch_deg=(0.0, ROUGH_TERRAIN.pitch_deg)),
         # an action past the clip costs: without it half the seeds saturated into a bang-bang mode
         reward=RewardConfig(centre_weight=0.5, action_bound_weight=1.0),
+        # row maps in units of the row spacing (0.70 m, SPEC's, is the paper's map): on fixed cells every
+        # spacing's rows fall in other columns, and learning all those pictures cost the tightest bends
+        # (docs/training.md, r24)
+        row_map=RowMapConfig(spacing_reference=0.70),
     )
 
 

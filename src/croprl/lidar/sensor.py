@@ -25,7 +25,8 @@ from croprl.rowmap import RowMapConfig, batch_constants
 # rad: a batch's largest tilt is rounded up to a multiple of this for its cull box (a larger box is
 # as exact), so that a tilt that changes every step gives a few boxes and their cached hit limits
 TILT_ANGLE_STEP = math.radians(0.25)
-# m: so is the widest row spacing, for a row map in units of the row spacing
+# m: and a batch's widest row spacing to a multiple of this, for a row map in units of the row spacing
+# (whose region widens with the rows)
 ROW_SPACING_STEP = 0.05
 STEEPEST_RAY_DEG = 89.0  # deg from the horizontal: a steeper tilted ray has no useful horizontal direction
 ORTHONORMAL_TOLERANCE = 1e-9  # of a tilt's R^T R - I: a tilt must be a rotation
@@ -74,7 +75,8 @@ class Lidar:
         the rotation from its sensor frame to the level frame (`pattern.tilt_matrices`): the mount's
         roll and pitch in `sensors` are not read here, Perception composes them with the body's
         attitude (`perception.sensor_tilts`). None, or an identity, is a level sensor, cast exactly
-        as before."""
+        as before. A row map in units of the row spacing maps each scan at its own field's spacing
+        (`params`' row-spacing column)."""
         if backend == "auto":
             backend = "numba" if self.device.type == "cpu" else "torch"
         poses = sensor_poses(robot_poses.double(), self.cfg)
