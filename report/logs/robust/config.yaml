@@ -119,8 +119,10 @@ world:
     y_length: 3.0
     z_min: -0.2
     z_max: 0.2
+    spacing_reference: 0.7
   reward:
     task_weight: 5.0
+    progress: x
     smoothness_sigma: 0.5
     collision_penalty: 1.0
     centre_weight: 0.5
