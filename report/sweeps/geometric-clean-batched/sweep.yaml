@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 109.24962711334229
+  deterministic: 105.27290534973145

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 107.78121733665466
+  deterministic: 121.3056001663208

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 236.19082379341125
+  deterministic: 292.41763138771057

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 157.9781138896942
+  deterministic: 141.12213158607483

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 282.7841229438782
+  deterministic: 271.0976474285126

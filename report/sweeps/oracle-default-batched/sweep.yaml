@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 230.8186810016632
+  deterministic: 268.76789450645447

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 458.36177349090576
+  deterministic: 505.09236454963684

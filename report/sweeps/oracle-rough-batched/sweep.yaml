@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 339.7814917564392
+  deterministic: 311.7767264842987

@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 17.864388465881348
-  deterministic: 18.805182456970215
+  sampled: 19.315542221069336
+  deterministic: 23.656662940979004

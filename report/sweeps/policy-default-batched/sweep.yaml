@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 23.242462635040283
-  deterministic: 24.919163942337036
+  sampled: 28.382357835769653
+  deterministic: 33.1114182472229

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 189.78969287872314
+  deterministic: 223.422917842865

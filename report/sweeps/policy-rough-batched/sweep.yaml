@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 54.1118483543396
-  deterministic: 59.255062103271484
+  sampled: 44.62667155265808
+  deterministic: 51.60490155220032

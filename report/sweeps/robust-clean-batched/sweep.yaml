@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 27.004655122756958
-  deterministic: 25.579627752304077
+  sampled: 23.502145051956177
+  deterministic: 23.463383197784424

@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 25.877784490585327
-  deterministic: 26.81774115562439
+  sampled: 32.69762396812439
+  deterministic: 32.87444281578064

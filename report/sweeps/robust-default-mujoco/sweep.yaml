@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 189.56134271621704
+  deterministic: 217.94624733924866

@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 61.5043363571167
-  deterministic: 60.23614740371704
+  sampled: 60.08821892738342
+  deterministic: 62.45503258705139
