@@ -69,7 +69,8 @@ def steering_on_static_scans(policy) -> None:
             params, seeds = F.sample_params([rows], torch.arange(n), g), F.sample_seeds([rows], torch.arange(n), g)
             poses = torch.tensor([[10.0 + 3.0 * (k // len(OFFSETS)), OFFSETS[k % len(OFFSETS)], heading]
                                   for k in range(n)], dtype=torch.float64)
-            perception = Perception(replace(world, field=rows), n, seed=0)
+            # the policy's own row map (its preprocessing), in the default world's fields and sensor
+            perception = Perception(replace(world, field=rows, row_map=policy.world.row_map), n, seed=0)
             perception.begin(params, seeds, poses)
             # a policy that reads its last action is probed as at an episode's start: it was 0
             last = torch.zeros(n) if policy.last_command else None
