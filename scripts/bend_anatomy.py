@@ -52,6 +52,7 @@ class Recording:
 
     def __init__(self, controller):
         self.controller, self.actions = controller, []
+        self.row_map = controller.row_map  # the policy's own row map, which the evaluation draws for it
 
     def reset(self, num_envs, device):
         self.actions = []
@@ -124,7 +125,7 @@ def main(argv=None) -> int:
         parser.error("--frequency and --amplitude must be > 0: a straight row has no bends")
     policy = load_policy(args.policy)
     world = load_world(args.world)
-    row_map = world.row_map
+    row_map = policy.world.row_map  # what the actor reads, whichever world it drives in
     if args.mirror_average and abs(row_map.y_min + row_map.y_length / 2) > 1e-9:
         parser.error("--mirror-average needs a row map centred on the sensor's x axis")
     print(f"{args.policy}: {world.name} world, f = {args.frequency:g} rad/m, A = {args.amplitude:g} m, "

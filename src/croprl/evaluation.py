@@ -178,7 +178,7 @@ def evaluation_env(
     env = CropRowEnv(
         EnvConfig(
             num_envs=trials * len(names),
-            world=_world_for(controller, world),
+            world=_world_for(controller, world, configs),
             fields=configs,
             history=history,
             observation=observation,
@@ -193,18 +193,19 @@ def evaluation_env(
     return env, names
 
 
-def _world_for(controller, world: WorldConfig) -> WorldConfig:
-    """`world` as `controller` reads it: a trained policy's own row map (`row_map`: preprocessing is
-    part of the policy, whichever world judges it), and a scan cast only as far as its raw points
-    are read (`points_range`, m)."""
+def _world_for(controller, world: WorldConfig, fields) -> WorldConfig:
+    """`world` as `controller` reads it on `fields` (FieldConfigs): a trained policy's own row map
+    (`row_map`: preprocessing is part of the policy, whichever world judges it), and a scan cast
+    only as far as its raw points are read (`points_range`, m)."""
     row_map = getattr(controller, "row_map", None)
     if row_map is not None and row_map != world.row_map:
         world = replace(world, row_map=row_map)
-    return _sensor_for(controller, world)
+    return _sensor_for(controller, world, max(max(as_pair(f.row_spacing)) for f in fields))
 
 
-def _sensor_for(controller, world: WorldConfig) -> WorldConfig:
-    """A controller that reads raw points only out to `points_range` m gets a scan cast only that far.
+def _sensor_for(controller, world: WorldConfig, widest_rows: float | None = None) -> WorldConfig:
+    """A controller that reads raw points only out to `points_range` m gets a scan cast only that far
+    (`widest_rows`, m: the fields' widest row spacing; None: the world's field's).
 
     Exact for everything it reads, and for the row map too (its region lies within that range): only
     returns beyond it, which nobody reads, are dropped. A full 100 m cast with points costs about 4x a
@@ -213,7 +214,8 @@ def _sensor_for(controller, world: WorldConfig) -> WorldConfig:
     if reach is None:
         return world
     rm = world.row_map
-    y_lo, y_hi = rm.lateral_extent(max(as_pair(world.field.row_spacing)))
+    widest_rows = max(as_pair(world.field.row_spacing)) if widest_rows is None else widest_rows
+    y_lo, y_hi = rm.lateral_extent(widest_rows)  # a map in units of the row spacing widens with the rows
     roi = math.hypot(max(abs(rm.x_min), abs(rm.x_min + rm.x_length)), max(abs(y_lo), abs(y_hi)))
     limit = max(float(reach), roi + 0.5)
     if limit >= world.lidar.max_range:
