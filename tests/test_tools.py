@@ -51,8 +51,9 @@ def test_bench_prints_json_with_the_documented_keys(capsys):
     pytest.importorskip("embreex")
     from croprl.bench import run
 
-    run(sizes=(8,), as_json=True, steps=2, peer_envs=8)
+    run(sizes=(8,), as_json=True, steps=2, peer_envs=8, update_steps=2)
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert set(result) >= {"env_steps_per_s", "embree_scans_per_s", "ratio", "peak_memory_mb"}
     assert result["env_steps_per_s"]["8"] > 0 and result["embree_scans_per_s"] > 0
+    assert all(result["update_ms"][load][threads] > 0 for load in ("idle", "busy") for threads in ("1", "2"))
     torch.set_num_threads(2)

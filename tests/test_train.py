@@ -307,3 +307,98 @@ def test_resume_falls_back_to_best_keeps_the_best_score_and_clears_stale_tempora
     runner = CropRowRunner(cfg, None)
     runner.load(checkpoints / "latest.pt")
     assert runner.best_score >= float(best["best_score"]) > -1.0
+
+
+def _train_tiny(tmp_path, *extra):
+    assert main(["train", "--iterations", "2", "--runs-dir", str(tmp_path), "--name", "r", *TINY, *extra]) == 0
+    return next(tmp_path.iterdir())
+
+
+def _edit_config(run_dir, edit):
+    cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
+    edit(cfg)
+    (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+
+
+@pytest.mark.parametrize(
+    "edit, named",
+    [
+        (lambda c: c["actor"].update(hidden_dims=[64]), "actor.hidden_dims [32] -> [64]"),
+        (lambda c: c["env"].update(history=2), "the actor's input size 2700 -> 1800"),
+        (lambda c: c["critic"].update(observation="policy"), "critic.observation"),
+    ],
+)
+def test_resume_refuses_an_edit_that_changes_the_networks_shapes(tmp_path, capsys, edit, named):
+    run_dir = _train_tiny(tmp_path / "runs")
+    _edit_config(run_dir, edit)
+    capsys.readouterr()
+    for extra in ([], ["--allow-config-change"]):  # no flag makes weights of another shape fit
+        assert main(["train", "--resume", str(run_dir), "--iterations", "3", *extra]) == 2
+        err = capsys.readouterr().err
+        assert "changes the networks' shapes" in err and named in err and len(err.strip().splitlines()) == 1, err
+    assert load_checkpoint(run_dir / "checkpoints" / "latest.pt")["iteration"] == 2
+
+
+def test_resume_refuses_a_changed_world_or_seed_unless_allowed_and_then_records_it(tmp_path, capsys):
+    run_dir = _train_tiny(tmp_path / "runs")
+
+    def edit(cfg):
+        cfg["world"]["lidar"]["mount_height"] = 0.60
+        cfg["seed"] = 7
+
+    _edit_config(run_dir, edit)
+    capsys.readouterr()
+    assert main(["train", "--resume", str(run_dir), "--iterations", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "seed 0 -> 7" in err and "world.lidar.mount_height 0.4 -> 0.6" in err and "--allow-config-change" in err
+    assert not (run_dir / "config_changes.yaml").exists()
+    assert main(["train", "--resume", str(run_dir), "--iterations", "3", "--allow-config-change"]) == 0
+    (entry,) = yaml.safe_load((run_dir / "config_changes.yaml").read_text())
+    assert entry["iteration"] == 2 and entry["resumed_from"] == "latest.pt"
+    assert entry["changes"] == {"seed": {"from": 0, "to": 7}, "world.lidar.mount_height": {"from": 0.4, "to": 0.6}}
+    # the checkpoints written after it carry the config trained with: a plain resume now goes on
+    assert load_checkpoint(run_dir / "checkpoints" / "latest.pt")["config"]["seed"] == 7
+    assert main(["train", "--resume", str(run_dir), "--iterations", "4"]) == 0
+    assert main(["train", "--iterations", "2", "--allow-config-change", *TINY, "--runs-dir", str(tmp_path)]) == 2
+
+
+def test_resume_refuses_a_checkpoint_of_another_world(tmp_path, capsys):
+    ours = _train_tiny(tmp_path / "ours")
+    theirs = _train_tiny(tmp_path / "theirs", "--world", "clean")
+    (ours / "checkpoints" / "latest.pt").write_bytes((theirs / "checkpoints" / "latest.pt").read_bytes())
+    capsys.readouterr()
+    assert main(["train", "--resume", str(ours), "--iterations", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "world.name 'clean' -> 'default'" in err and "and " in err and "more" in err, err
+
+
+def test_a_resume_after_a_kill_logs_each_iteration_once(tmp_path):
+    """A run killed after its last checkpoint had logged iterations past it: the resumed run's values
+    replace them in TensorBoard (purge_step), they are not shown twice."""
+    run_dir = _train_tiny(tmp_path)
+    checkpoints = run_dir / "checkpoints"
+    at_2 = (checkpoints / "latest.pt").read_bytes()
+    assert main(["train", "--resume", str(run_dir), "--iterations", "4"]) == 0
+    (checkpoints / "latest.pt").write_bytes(at_2)  # as if killed after logging iterations 3 and 4
+    assert main(["train", "--resume", str(run_dir), "--iterations", "4"]) == 0
+    scalars = read_scalars(run_dir)
+    for tag in ("Loss/surrogate", "Train/mean_reward", "Perf/total_env_steps"):
+        assert scalars[tag][0] == [0, 1, 2, 3], tag
+
+
+def test_torch_threads_auto_is_one_on_few_cores_and_recorded_in_the_run(tmp_path, capsys):
+    from croprl._threads import choose_torch_threads
+
+    assert choose_torch_threads("auto", cores=1)[0] == 1 == choose_torch_threads("auto", cores=2)[0]
+    assert choose_torch_threads("auto", cores=4)[0] == 3 and choose_torch_threads("auto", cores=64)[0] == 8
+    assert choose_torch_threads(2, cores=2) == (2, "set in the config")
+    assert presets.resolve("cpu")["torch_threads"] == "auto"
+    with pytest.raises(ValueError, match="torch_threads must be auto or a whole number >= 1"):
+        presets.resolve("cpu", {"torch_threads": 0})
+    run_dir = _train_tiny(tmp_path, "--set", "torch_threads=2")
+    assert yaml.safe_load((run_dir / "config.yaml").read_text())["torch_threads"] == 2
+    assert "PyTorch threads 2 (set in the config)" in capsys.readouterr().out
+    with mock.patch("croprl._threads.usable_cores", return_value=2):
+        auto = _train_tiny(tmp_path / "auto")
+    assert yaml.safe_load((auto / "config.yaml").read_text())["torch_threads"] == 1
+    assert "PyTorch threads 1 (auto: 2 usable core(s)" in capsys.readouterr().out

@@ -10,6 +10,11 @@ against the same fields tiled into one scene: each environment's stalks (32-side
 leaves and ground inside the region its row map can see (the same exact culling croprl's step uses,
 see `croprl.lidar`), so both produce what the row map needs. ratio = env steps/s at 1024 / Embree scans/s.
 Both timings are the best of 3 repetitions in the same run.
+
+Then the PPO update, the other half of training: one mini-batch's forward, backward and Adam step of
+the `cpu` preset's actor and critic (1536 samples of 3 x 30 x 30 row maps), at 1 and at 2 PyTorch
+threads, on the idle machine and beside one busy process the bench starts itself (a Python loop,
+killed after): what the `torch_threads: auto` choice rests on (croprl._threads).
 """
 
 from __future__ import annotations
@@ -18,6 +23,7 @@ import json
 import math
 import os
 import resource
+import subprocess
 import sys
 import time
 
@@ -120,7 +126,66 @@ def full_scan_rate(num_envs: int = 64) -> float:
     return num_envs / (time.perf_counter() - start)
 
 
-def run(sizes=(256, 1024, 4096), as_json: bool = False, steps: int | None = None, peer_envs: int = 1024) -> dict:
+def update_ms(threads: int, steps: int = 20, preset: str = "cpu") -> float:
+    """Median ms of one PPO mini-batch step of `preset`'s networks at `threads` PyTorch threads."""
+    from croprl import presets
+
+    cfg = presets.PRESETS[preset]
+    batch = cfg["env"]["num_envs"] * cfg["num_steps_per_env"] // cfg["algorithm"]["num_mini_batches"]
+    obs = cfg["env"]["history"] * 30 * 30
+    critic_in = 10 if cfg["critic"]["observation"] == "privileged" else obs
+
+    def mlp(inputs: int, dims: list[int]) -> torch.nn.Sequential:
+        layers, width = [], inputs
+        for d in dims:
+            layers += [torch.nn.Linear(width, d), torch.nn.ELU()]
+            width = d
+        return torch.nn.Sequential(*layers, torch.nn.Linear(width, 1))
+
+    previous = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        g = torch.Generator().manual_seed(0)
+        actor, critic = mlp(obs, cfg["actor"]["hidden_dims"]), mlp(critic_in, cfg["critic"]["hidden_dims"])
+        optimizer = torch.optim.Adam([*actor.parameters(), *critic.parameters()], lr=1e-3)
+        x, privileged = torch.randn(batch, obs, generator=g), torch.randn(batch, critic_in, generator=g)
+        times = []
+        for i in range(steps + 3):  # 3 warm-up steps
+            start = time.perf_counter()
+            loss = actor(x).square().mean() + critic(privileged).square().mean()
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            if i >= 3:
+                times.append(time.perf_counter() - start)
+        return 1000.0 * float(np.median(times))
+    finally:
+        torch.set_num_threads(previous)
+
+
+def update_times(steps: int = 20) -> dict:
+    """{"idle"|"busy": {"1"|"2": ms}}: the update at 1 and 2 threads, alone and beside a busy process."""
+    out = {"idle": {}, "busy": {}}
+    for threads in (1, 2):
+        out["idle"][str(threads)] = round(update_ms(threads, steps), 1)
+    busy = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    try:
+        time.sleep(0.5)  # let the scheduler give it its core
+        for threads in (1, 2):
+            out["busy"][str(threads)] = round(update_ms(threads, steps), 1)
+    finally:
+        busy.kill()
+        busy.wait()
+    return out
+
+
+def run(
+    sizes=(256, 1024, 4096),
+    as_json: bool = False,
+    steps: int | None = None,
+    peer_envs: int = 1024,
+    update_steps: int = 20,
+) -> dict:
     torch.set_num_threads(2)
     out = print if not as_json else (lambda *a, **k: print(*a, file=sys.stderr, **k))
     out(f"croprl bench: default world, fields straight + f=2.6 rad/m, {os.cpu_count()} CPUs, "
@@ -156,6 +221,10 @@ def run(sizes=(256, 1024, 4096), as_json: bool = False, steps: int | None = None
     out(f"  ratio env steps/s at {peer_envs} / Embree scans/s: {result['ratio']:.2f}  (target >= 15 at 1024)")
     out(f"  full 100 m scans (all points, 64 envs): {result['full_scans_per_s_64']:.0f} scans/s")
     out(f"  peak memory (RSS): {result['peak_memory_mb']:.0f} MB")
+    update = result["update_ms"] = update_times(update_steps)
+    out(f"  PPO update, one cpu-preset mini-batch (median of {update_steps}), PyTorch threads 1 / 2:")
+    for load, label in (("idle", "idle machine"), ("busy", "beside one busy process")):
+        out(f"    {label:24s} {update[load]['1']:6.1f} / {update[load]['2']:6.1f} ms")
     if as_json:
         print(json.dumps(result))
     return result

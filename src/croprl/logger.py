@@ -23,10 +23,19 @@ class CropRowLogger(Logger):
         super().__init__(*args, **kwargs)
         self.after_iteration = after_iteration
         self.started = time.time()
+        self.purge_step: int | None = None  # set by a resume: the iteration it goes on from
 
     def init_logging_writer(self) -> None:
         super().init_logging_writer()
         self.started = time.time()  # rsl-rl's learn calls this once, before its first iteration
+        from torch.utils.tensorboard import SummaryWriter
+
+        if self.purge_step is not None and type(self.writer) is SummaryWriter:
+            # a run killed after its last checkpoint logged iterations that the resumed run logs again:
+            # TensorBoard's purge_step hides every earlier event at or past it (rsl-rl opens its writer
+            # without one, so it is reopened here)
+            self.writer.close()
+            self.writer = SummaryWriter(log_dir=self.log_dir, flush_secs=10, purge_step=self.purge_step)
 
     def log(self, it: int, start_it: int, total_it: int, collect_time: float, learn_time: float, **kwargs) -> None:
         # rsl-rl averages and then clears the episode logs: read the two the progress line shows first

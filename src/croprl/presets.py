@@ -50,7 +50,10 @@ PAPER: dict = {
     "save_interval": 50,
     "checkpoint_seconds": 120.0,  # s, also save checkpoints/latest.pt this often: a kill loses at most this
     "snapshot_interval": 0,  # > 0: keep the actor every this many iterations (time-to-quality measurements)
-    "torch_threads": 2,
+    # PyTorch's threads for training (the env step holds itself to one): "auto" is one on up to 2 usable
+    # cores, where a second stalls whenever another process runs (croprl._threads); a run's config.yaml
+    # records the count it used. Results are bit-identical for one thread count
+    "torch_threads": "auto",
     # None, or {"start": a world, "widen_until": fraction of the iterations[, "hold": ranges drawn
     # whole from the start]}: croprl.curriculum
     "curriculum": None,
@@ -146,7 +149,6 @@ _CHECKS = (
     ("save_interval", _WHOLE, 1, True),
     ("checkpoint_seconds", _NUMBER, 0, False),
     ("snapshot_interval", _WHOLE, 0, True),
-    ("torch_threads", _WHOLE, 1, True),
     ("env.num_envs", _WHOLE, 1, True),
     ("env.history", _WHOLE, 1, True),
     ("eval.interval", _WHOLE, 1, True),
@@ -196,6 +198,9 @@ def validate(cfg: dict) -> None:
         dims = cfg[part]["hidden_dims"]
         if not (isinstance(dims, list) and dims and all(isinstance(d, int) and d >= 1 for d in dims)):
             raise ValueError(f"config: {part}.hidden_dims must be a list of whole numbers >= 1, got {dims!r}")
+    threads = cfg["torch_threads"]
+    if threads != "auto" and not (isinstance(threads, int) and not isinstance(threads, bool) and threads >= 1):
+        raise ValueError(f"config: torch_threads must be auto or a whole number >= 1, got {threads!r}")
     critic = cfg["critic"]["observation"]
     if critic not in ("policy", "privileged"):
         raise ValueError(f"config: critic.observation must be policy or privileged, got {critic!r}")
@@ -225,6 +230,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """`croprl train`'s options: here, beside the presets they override, so that the parser needs no PyTorch."""
     parser.add_argument("--preset", default=DEFAULT_PRESET, choices=sorted(PRESETS))
     parser.add_argument("--resume", metavar="RUN_DIR", help="continue a run from its newest checkpoint")
+    parser.add_argument(
+        "--allow-config-change",
+        action="store_true",
+        help="with --resume: train on with an edited config.yaml (recorded in the run's config_changes.yaml)",
+    )
     parser.add_argument("--num-envs", type=int)
     parser.add_argument("--iterations", type=int, help="total PPO iterations of the run")
     parser.add_argument("--seed", type=int)

@@ -20,6 +20,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 import croprl
+from croprl._threads import choose_torch_threads
 from croprl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from croprl.controllers.policy import PolicyController
 from croprl.curriculum import blend, level_at
@@ -41,7 +42,7 @@ class CropRowRunner(OnPolicyRunner):
         self.iterations_done = 0
         self.best_score = -float("inf")
         self.launch_time = time.time()
-        torch.set_num_threads(cfg["torch_threads"])
+        torch.set_num_threads(choose_torch_threads(cfg["torch_threads"])[0])
         torch.manual_seed(cfg["seed"] * 1000 + rank)
         log_dir = str(run_dir) if run_dir is not None else None
         super().__init__(make_env(cfg, rank), rsl_rl_config(cfg), log_dir, cfg["device"])
@@ -125,6 +126,8 @@ class CropRowRunner(OnPolicyRunner):
         collection = self.cfg["num_steps_per_env"] * self.env.num_envs * self.gpu_world_size
         self.logger.tot_timesteps = int(payload.get("env_steps", self.iterations_done * collection))
         self.logger.tot_time = float(payload.get("train_time_s", 0.0))
+        # what the killed run logged after this checkpoint is hidden, not shown twice beside the new values
+        self.logger.purge_step = self.iterations_done
         return payload.get("infos")
 
     # -- croprl's per-iteration hook (called by the logger after rsl-rl's own logging) --------

@@ -25,10 +25,11 @@ import torch
 import yaml
 
 from croprl import presets
+from croprl._threads import choose_torch_threads
 from croprl.checkpoint import CheckpointError, load_checkpoint
 from croprl.controllers.policy import PolicyController
 from croprl.evaluation import evaluate
-from croprl.run_config import upgrade_config, world_of
+from croprl.run_config import observation_size, upgrade_config, world_of
 from croprl.runner import CropRowRunner
 
 # ----------------------------------------------------------------------------------------------
@@ -60,57 +61,33 @@ def config_from_args(args) -> dict:
 def run(args) -> Path | None:
     world_size = int(os.environ.get("WORLD_SIZE", "1"))
     rank = int(os.environ.get("RANK", "0"))
+    resume_from = None
     if args.resume:
         run_dir = Path(args.resume)
-        config_path = run_dir / "config.yaml"
-        if not config_path.is_file():
-            raise ValueError(f"--resume {run_dir}: no config.yaml there (is it a croprl run directory?)")
-        try:
-            saved = yaml.safe_load(config_path.read_text())
-        except yaml.YAMLError as error:
-            first = str(error).splitlines()[0]
-            raise ValueError(f"--resume {run_dir}: config.yaml is not valid YAML ({first})") from None
-        if not isinstance(saved, dict):
-            raise ValueError(f"--resume {run_dir}: config.yaml holds no config mapping")
-        cfg = upgrade_config(saved, str(config_path))
-        ignored = [flag for flag in ("num_envs", "seed", "world", "amplitude", "frequency", "device", "name")
-                   if getattr(args, flag, None) is not None] + (["set"] if args.set else [])
-        if ignored:
-            # a resumed run is the run it was: changing it halfway would make its config.yaml a lie
-            flags = ", ".join("--" + flag.replace("_", "-") for flag in ignored)
-            raise ValueError(f"--resume continues a run as it was configured; drop {flags}")
-        if args.iterations is not None:
-            cfg["iterations"] = args.iterations
-        cfg.setdefault("checkpoint_seconds", 120.0)  # runs saved before it existed
-        try:
-            presets.validate(cfg)
-        except (KeyError, TypeError) as error:
-            raise ValueError(f"--resume {run_dir}: config.yaml is not a croprl training config ({error!r})") from None
+        cfg, resume_from = resume_config(run_dir, args, record=rank == 0)
     else:
+        if args.allow_config_change:
+            raise ValueError("--allow-config-change is for --resume (it accepts an edited config.yaml)")
         cfg = config_from_args(args)
         name = args.name or cfg["preset"]
         run_dir = Path(args.runs_dir) / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
+        # the count is fixed for the run and written into its config.yaml: a resume, or the same
+        # command on another machine with --set torch_threads=N, reproduces it
+        cfg["torch_threads"], threads_why = choose_torch_threads(cfg["torch_threads"])
     if str(cfg["device"]).startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"--device {cfg['device']}: this PyTorch build sees no CUDA device (use --device cpu)")
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
         (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        threads = f"PyTorch threads {cfg['torch_threads']}" + ("" if resume_from else f" ({threads_why})")
         print(
             f"croprl train: preset {cfg['preset']}, {cfg['world']['name']} world, {cfg['env']['num_envs']} envs "
-            f"x {world_size} process(es), {cfg['iterations']} iterations -> {run_dir}",
+            f"x {world_size} process(es), {cfg['iterations']} iterations, {threads} -> {run_dir}",
             flush=True,
         )
     runner = CropRowRunner(cfg, run_dir if rank == 0 else None)
-    if args.resume:
-        checkpoints = run_dir / "checkpoints"
-        latest, best = checkpoints / "latest.pt", checkpoints / "best.pt"
-        if not latest.is_file() and best.is_file():
-            # best.pt holds the full training state too: a run killed before its newest save goes on
-            print(f"croprl train: {latest} is missing; resuming from {best}", flush=True) if rank == 0 else None
-            latest = best
-        if not latest.is_file():
-            raise ValueError(f"--resume {run_dir}: no checkpoints/latest.pt or best.pt to resume from")
-        runner.load(latest)
+    if resume_from is not None:
+        runner.load(resume_from)
         print(f"resumed at iteration {runner.iterations_done}", flush=True) if rank == 0 else None
     runner.learn_until(cfg["iterations"])
     runner.save_policy()
@@ -119,6 +96,126 @@ def run(args) -> Path | None:
     if rank == 0 and cfg.get("final_eval", {}).get("trials", 0) > 0:
         final_report(runner, run_dir)
     return run_dir if rank == 0 else None
+
+
+def resume_config(run_dir: Path, args, record: bool = True) -> tuple[dict, Path]:
+    """The config a resumed run goes on with, and the checkpoint it goes on from.
+
+    config.yaml is what the user may have edited; the checkpoint's own copy is what its weights and
+    optimizer state were trained with. An edit that changes the networks' shapes is refused (the
+    weights would not fit); any other difference (the world, the seed, another preset's or world's
+    checkpoint copied in) is refused with the difference unless --allow-config-change accepts it, and
+    then it is recorded in the run's config_changes.yaml: a run's config.yaml must not be a lie."""
+    config_path = run_dir / "config.yaml"
+    if not config_path.is_file():
+        raise ValueError(f"--resume {run_dir}: no config.yaml there (is it a croprl run directory?)")
+    try:
+        saved = yaml.safe_load(config_path.read_text())
+    except yaml.YAMLError as error:
+        first = str(error).splitlines()[0]
+        raise ValueError(f"--resume {run_dir}: config.yaml is not valid YAML ({first})") from None
+    if not isinstance(saved, dict):
+        raise ValueError(f"--resume {run_dir}: config.yaml holds no config mapping")
+    cfg = upgrade_config(saved, str(config_path))
+    ignored = [flag for flag in ("num_envs", "seed", "world", "amplitude", "frequency", "device", "name")
+               if getattr(args, flag, None) is not None] + (["set"] if args.set else [])
+    if ignored:
+        # a resumed run is the run it was: changing it halfway would make its config.yaml a lie
+        flags = ", ".join("--" + flag.replace("_", "-") for flag in ignored)
+        raise ValueError(f"--resume continues a run as it was configured; drop {flags}")
+    cfg.setdefault("checkpoint_seconds", 120.0)  # runs saved before it existed
+    cfg.setdefault("torch_threads", 2)  # runs saved before "auto": they trained at 2
+    try:
+        presets.validate(cfg)
+    except (KeyError, TypeError) as error:
+        raise ValueError(f"--resume {run_dir}: config.yaml is not a croprl training config ({error!r})") from None
+    cfg["torch_threads"] = choose_torch_threads(cfg["torch_threads"])[0]  # a hand-written "auto"
+
+    checkpoints = run_dir / "checkpoints"
+    latest, best = checkpoints / "latest.pt", checkpoints / "best.pt"
+    if not latest.is_file() and best.is_file():
+        # best.pt holds the full training state too: a run killed before its newest save goes on
+        print(f"croprl train: {latest} is missing; resuming from {best}", flush=True) if record else None
+        latest = best
+    if not latest.is_file():
+        raise ValueError(f"--resume {run_dir}: no checkpoints/latest.pt or best.pt to resume from")
+    payload = load_checkpoint(latest)
+    trained = payload.get("config")
+    if isinstance(trained, dict):
+        trained = upgrade_config(trained, str(latest))
+        trained.setdefault("checkpoint_seconds", 120.0)
+        trained.setdefault("torch_threads", 2)
+        changes = config_changes(trained, cfg, ignore=("iterations",))
+        shapes = shape_changes(trained, cfg)
+        if shapes:
+            raise ValueError(
+                f"--resume {run_dir}: config.yaml changes the networks' shapes from those {latest.name} was "
+                f"trained with ({shapes}); its weights cannot be loaded: start a new run"
+            )
+        if changes and not args.allow_config_change:
+            raise ValueError(
+                f"--resume {run_dir}: config.yaml differs from the config {latest.name} was trained with: "
+                f"{describe_changes(changes)}; undo the edit, or resume with --allow-config-change to train on "
+                "with it (recorded in config_changes.yaml)"
+            )
+        if changes and record:
+            record_config_changes(run_dir, latest, int(payload.get("iteration", 0)), changes)
+            print(f"croprl train: resuming with a changed config: {describe_changes(changes)}", flush=True)
+    if args.iterations is not None:
+        cfg["iterations"] = args.iterations
+    return cfg, latest
+
+
+def config_changes(before: dict, after: dict, ignore: tuple[str, ...] = (), prefix: str = "") -> dict:
+    """{dotted key: (before, after)} for every value that differs (a key only one side has included)."""
+    out = {}
+    for key in sorted(set(before) | set(after), key=str):
+        dotted = f"{prefix}{key}"
+        if dotted in ignore:
+            continue
+        old, new = before.get(key, "<absent>"), after.get(key, "<absent>")
+        if isinstance(old, dict) and isinstance(new, dict):
+            out.update(config_changes(old, new, ignore, f"{dotted}."))
+        elif old != new:
+            out[dotted] = (old, new)
+    return out
+
+
+def shape_changes(before: dict, after: dict) -> str:
+    """What of the actor's and critic's shapes differs between two configs ("" when they fit)."""
+    differ = []
+    for name, read in (
+        ("the actor's input size", observation_size),
+        ("actor.hidden_dims", lambda c: list(c["actor"]["hidden_dims"])),
+        ("critic.hidden_dims", lambda c: list(c["critic"]["hidden_dims"])),
+        ("critic.observation", lambda c: c["critic"]["observation"]),
+    ):
+        old, new = read(before), read(after)
+        if old != new:
+            differ.append(f"{name} {old} -> {new}")
+    return ", ".join(differ)
+
+
+def describe_changes(changes: dict, most: int = 6) -> str:
+    shown = [f"{key} {old!r} -> {new!r}" for key, (old, new) in list(changes.items())[:most]]
+    more = len(changes) - most
+    return ", ".join(shown) + (f" and {more} more" if more > 0 else "")
+
+
+def record_config_changes(run_dir: Path, checkpoint: Path, iteration: int, changes: dict) -> None:
+    """Append this resume's accepted edits to the run's config_changes.yaml (oldest first)."""
+    path = run_dir / "config_changes.yaml"
+    history = yaml.safe_load(path.read_text()) if path.is_file() else []
+    history = history if isinstance(history, list) else []
+    history.append(
+        {
+            "resumed_from": str(checkpoint.name),
+            "iteration": iteration,
+            "at": time.strftime("%Y-%m-%d %H:%M:%S"),
+            "changes": {key: {"from": old, "to": new} for key, (old, new) in changes.items()},
+        }
+    )
+    path.write_text(yaml.safe_dump(history, sort_keys=False))
 
 
 def final_report(runner: CropRowRunner, run_dir: Path) -> dict:
@@ -167,6 +264,11 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         run(args)
+    except OSError as error:  # a full or read-only disk, as `croprl train` (croprl.cli) reports it
+        from croprl.deploy.atomic import failure_line
+
+        print(f"croprl train: error: {failure_line(error, args.resume or args.runs_dir)}", file=sys.stderr)
+        return 2
     except (ValueError, CheckpointError) as error:
         print(f"croprl train: error: {error}", file=sys.stderr)
         return 2
