@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import math
 import re
 import shutil
 
@@ -17,7 +18,7 @@ from PIL import Image
 
 from croprl.cli import main
 from croprl.deploy import STOP, DeployConfigError, RowFollower, ScanError, WatchdogConfig
-from croprl.deploy.config import sha256_of
+from croprl.deploy.config import config_sha256, sha256_of
 from croprl.deploy.pointcloud2 import xyz_ring
 from croprl.deploy.recordings import RecordingError, read_scans, write_bag
 from croprl.rowmap import row_map
@@ -232,14 +233,14 @@ def test_a_corrupt_onnx_file_or_a_json_that_does_not_fit_are_refused(sim, tmp_pa
     with pytest.raises(DeployConfigError, match="does not match"):
         RowFollower(bad / "policy.onnx")  # the JSON names another model
     body = json.loads(json_path.read_text())
-    (bad / "policy.json").write_text(json.dumps({**body, "model_sha256": sha256_of(bad / "policy.onnx")}))
+    (bad / "policy.json").write_text(_signed({**body, "model_sha256": sha256_of(bad / "policy.onnx")}))
     with pytest.raises(DeployConfigError, match="not a loadable ONNX model"):
         RowFollower(bad / "policy.onnx")
     (bad / "policy.onnx").write_bytes(onnx_path.read_bytes())
-    (bad / "policy.json").write_text(json.dumps({**body, "history": 2, "observation_size": 1800}))
+    (bad / "policy.json").write_text(_signed({**body, "history": 2, "observation_size": 1800}))
     with pytest.raises(DeployConfigError, match=r"takes input .* describes \(batch, 1800\)"):
         RowFollower(bad / "policy.onnx")
-    (bad / "policy.json").write_text(json.dumps({**body, "history": 2}))
+    (bad / "policy.json").write_text(_signed({**body, "history": 2}))
     with pytest.raises(DeployConfigError, match="observation_size 2700 != history 2"):
         RowFollower(bad)
     (bad / "policy.json").write_text("{not json")
@@ -247,6 +248,95 @@ def test_a_corrupt_onnx_file_or_a_json_that_does_not_fit_are_refused(sim, tmp_pa
         RowFollower(bad)
     with pytest.raises(DeployConfigError, match="trained at 0.40 m"):
         RowFollower(onnx_path, mount_height=0.6)
+
+
+def _signed(body: dict) -> str:
+    """`body` as JSON with the digest `croprl export` would have given it: only its content can be wrong."""
+    return json.dumps({**body, "config_sha256": config_sha256(body)})
+
+
+def _edited(body: dict, entry: str, value) -> dict:
+    """A deep copy of `body` with `entry` ("sensor.rings") set to `value`, or removed for value DELETE."""
+    body = json.loads(json.dumps(body))
+    *parents, key = entry.split(".")
+    inner = body
+    for parent in parents:
+        inner = inner[parent]
+    if value is DELETE:
+        del inner[key]
+    else:
+        inner[key] = value
+    return body
+
+
+DELETE = object()
+VLP16_DEG = [float(e) for e in range(-15, 16, 2)]
+
+
+@pytest.mark.parametrize(
+    ("entry", "value", "refusal"),
+    [
+        ("speed", "0.5", r"speed: must be a number in \(0, 3\] m/s, got the str '0.5'"),
+        ("speed", True, r"speed: must be a number .*, got the bool True"),
+        ("speed", DELETE, "speed: missing"),
+        ("omega_max", math.inf, r"omega_max: must be a number in \(0, 6.28319\] rad/s, got inf"),
+        ("history", 3.0, r"history: must be a whole number in \[1, 100\], got 3.0"),
+        ("sensor.mount_height", math.nan, r"sensor.mount_height: must be a number in \[0.15, 3\] m, got nan"),
+        ("sensor.mount_height", 40.0, r"sensor.mount_height: .*got 40.0"),
+        ("sensor.rings", [6, 6, 7, 8], r"sensor.rings: must be ascending without repeats, got \[6, 6, 7, 8\]"),
+        ("sensor.rings", [6, 7, 8, 16], r"sensor.rings: \[6, 7, 8, 16\] must index sensor.elevations_deg"),
+        ("sensor.rings", [6, 7.0, 8, 9], r"sensor.rings\[1\]: must be a whole number"),
+        ("sensor.rings", [], "sensor.rings: must be a non-empty list"),
+        ("sensor.elevations_deg", VLP16_DEG[::-1], "sensor.elevations_deg: must ascend with the ring number"),
+        ("sensor.elevations_deg", [*VLP16_DEG[:-1], math.inf], r"sensor.elevations_deg\[15\]: .*got inf"),
+        ("sensor.min_range", 200.0, "sensor.min_range: 200.0 must be below max_range 100.0"),
+        ("sensor.mount_z", 0.4, "sensor.mount_z: unknown entry"),
+        ("sensor", [0.4], "sensor: must be an object"),
+        ("row_map.voxel_size", "0.1", r"row_map.voxel_size: must be a number .*got the str '0.1'"),
+        ("row_map.x_length", 2.95, "RowMapConfig.x_length = 2.95 m is not a whole number"),  # RowMapConfig's own
+        ("row_map.cells", 30, "row_map.cells: unknown entry"),
+        ("spead", 0.5, r"spead: unknown entry \(known: row_map, sensor, history, speed"),
+        ("model_file", "../policy.onnx", "model_file: must be a file name beside the JSON"),
+        ("model_sha256", "abc", "model_sha256: must be 64 lowercase hex digits"),
+    ],
+)
+def test_every_entry_of_the_json_has_its_type_and_range(sim, tmp_path, entry, value, refusal):
+    _, onnx_path, json_path, _ = sim
+    shutil.copy(onnx_path, tmp_path)
+    (tmp_path / "policy.json").write_text(_signed(_edited(json.loads(json_path.read_text()), entry, value)))
+    with pytest.raises(DeployConfigError) as refused:
+        RowFollower(tmp_path)
+    message = str(refused.value)
+    assert message.startswith(f"{tmp_path / 'policy.json'}: ") and "\n" not in message, message
+    assert re.search(refusal, message), message
+
+
+def test_the_json_is_refused_once_edited_and_read_however_it_is_laid_out(sim, tmp_path, capsys):
+    _, onnx_path, json_path, _ = sim
+    shutil.copy(onnx_path, tmp_path)
+    text, body = json_path.read_text(), json.loads(json_path.read_text())
+    written = tmp_path / "policy.json"
+    written.write_text(text.replace('"speed": 0.563', '"speed": 0.9'))
+    with pytest.raises(DeployConfigError, match="policy.json was edited after export: .*export the policy again"):
+        RowFollower(tmp_path)
+    written.write_text(text.replace("{", '{"speed": 0.563, ', 1))  # json.loads would keep the last "speed"
+    with pytest.raises(DeployConfigError, match="policy.json: entry 'speed' appears twice"):
+        RowFollower(tmp_path)
+    written.write_text(json.dumps(body, sort_keys=True))  # another layout, the same content: the same digest
+    assert RowFollower(tmp_path).config == RowFollower(onnx_path).config
+    integers = _edited(_edited(body, "sensor.max_range", 100), "sensor.mount_x", 0)  # JSON's 100 is 100.0
+    written.write_text(_signed(integers))
+    assert RowFollower(tmp_path).config.sensor.max_range == 100.0
+    assert isinstance(RowFollower(tmp_path).config.sensor.mount_x, float)
+    # written before the digest: read (its entries checked all the same), with a warning once per file
+    written.write_text(json.dumps({key: value for key, value in body.items() if key != "config_sha256"}))
+    capsys.readouterr()
+    assert RowFollower(tmp_path).config == RowFollower(tmp_path).config == RowFollower(onnx_path).config
+    warnings = capsys.readouterr().err
+    assert warnings.count("carries no config_sha256") == 1 and "export the policy again" in warnings, warnings
+    written.write_text(json.dumps(_edited(_edited(body, "config_sha256", DELETE), "sensor.rings", [6, 6, 7, 8])))
+    with pytest.raises(DeployConfigError, match="sensor.rings: must be ascending without repeats"):
+        RowFollower(tmp_path)
 
 
 def test_truncated_or_corrupt_bags_are_clear_errors(sim, tmp_path, capsys):

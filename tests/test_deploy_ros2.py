@@ -94,6 +94,95 @@ def test_node_publishes_what_rowfollower_computes(recording):
 
 
 # ------------------------------------------------------------------------------------------------
+# The node's parameters, in this process (no namespace: the node refuses before it subscribes to anything)
+# ------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def policy(tmp_path_factory):
+    pytest.importorskip("rclpy", reason="the ros2 extra (community rclpy wheels) is not installed")
+    from croprl.export import export_policy
+    from croprl.sim2robot.random_policy import small_checkpoint
+
+    root = tmp_path_factory.mktemp("node-parameters")
+    onnx_path, _ = export_policy(small_checkpoint(root / "policy.pt", seed=3), root / "export")
+    return onnx_path
+
+
+@pytest.fixture
+def ros_env(tmp_path, monkeypatch):
+    monkeypatch.setenv("ROS_LOG_DIR", str(tmp_path / "ros-log"))
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def _ros_args(*rules: str) -> list[str]:
+    return ["croprl-node", "--ros-args", *[word for rule in rules for word in ("-p", rule)]]
+
+
+@pytest.mark.parametrize(
+    ("rule", "parameter", "says"),
+    [
+        ("scan_timeout:=1e9", "scan_timeout", "must be a number in [0.15, 3] s, got 1000000000.0"),
+        ("watchdog_rate:=1e-6", "watchdog_rate", "must be a number in [10, 200] Hz, got 1e-06"),
+        ("min_points:=1", "min_points", "must be a whole number in [50, 7200], got 1"),
+        ("min_occupied_cells:=8.0", "min_occupied_cells", "must be a whole number in [4, 900], got 8.0"),
+        ("row_spacing:=abc", "row_spacing", "got the str 'abc'"),
+        ("row_spacing:=.nan", "row_spacing", "must be a number in [0.3, 5] m, got nan (or < 0: not given)"),
+        ("mount_height:=1", "mount_height", "the sensor is mounted at 1.00 m but the policy was trained at 0.40 m"),
+        ("mount_height:=0.0", "mount_height", "must be a number in [0.15, 3] m, got 0.0"),
+        ("policy:=", "policy", "'-p policy:=' gives no value (write -p policy:=/path/to/policy.onnx)"),
+        ("policy", "policy", "'-p policy' gives no value"),
+        ("policy:=''", "policy", "is empty"),
+        ("policy:=42", "policy", "must be a string, got 42"),
+        ("policy:={missing}", "policy", "no deployment JSON at"),
+        ("policy:={edited}", "policy", "was edited after export"),
+        ("reliable:=1", "reliable", "must be true or false, got 1"),
+        ("cmd_topic:='cmd vel'", "cmd_topic", "'cmd vel' is not a topic name"),
+        ("scan_timout:=0.3", "scan_timout", "the node has no such parameter (it has policy, cloud_topic"),
+    ],
+)
+def test_a_bad_parameter_is_one_line_and_exit_code_2(policy, ros_env, tmp_path, capfd, rule, parameter, says):
+    from croprl.deploy.node import main
+
+    edited = tmp_path / "edited"
+    edited.mkdir()
+    (edited / policy.name).write_bytes(policy.read_bytes())
+    text = policy.with_suffix(".json").read_text()
+    (edited / "policy.json").write_text(text.replace('"speed": 0.563', '"speed": 0.9'))
+    rule = rule.format(missing=tmp_path / "nothing.onnx", edited=edited / policy.name)
+    rules = [rule] if rule.startswith("policy:=") else [f"policy:={policy}", rule]
+    assert main(_ros_args(*rules)) == 2
+    err = capfd.readouterr().err
+    assert err.startswith(f"croprl node: {parameter}: ") and err.count("\n") == 1, err
+    assert says in err, err
+
+
+def test_a_parameter_rcl_cannot_parse_ends_with_a_line_naming_it(policy, ros_env, capfd):
+    from croprl.deploy.node import main
+
+    assert main(_ros_args(f"policy:={policy}", "scan_timeout:=[0.3,")) == 2
+    last = capfd.readouterr().err.splitlines()[-1]  # after rcl's own log line, which it writes itself
+    assert last.startswith("croprl node: scan_timeout: rcl cannot parse 'scan_timeout:=[0.3,'"), last
+
+
+def test_good_parameters_make_the_node_they_say_an_int_standing_for_a_float(policy, ros_env):
+    import rclpy
+
+    from croprl.deploy.follower import WatchdogConfig
+    from croprl.deploy.node import RowFollowerNode
+
+    rules = (f"policy:={policy}", "scan_timeout:=1", "min_points:=200", "watchdog_rate:=50", "mount_height:=0.41")
+    rclpy.init(args=_ros_args(*rules))
+    try:
+        node = RowFollowerNode()
+        assert node.follower.watchdog == WatchdogConfig(scan_timeout=1.0, min_points=200)
+        assert node.timer.timer_period_ns == 20_000_000
+        node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+
+
+# ------------------------------------------------------------------------------------------------
 # Inside the namespace
 # ------------------------------------------------------------------------------------------------
 

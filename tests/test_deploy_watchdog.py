@@ -11,11 +11,14 @@ import pytest
 from croprl.deploy import STOP, DeployConfigError, RowFollower, WatchdogConfig
 from croprl.deploy.channels import ChannelCheck
 from croprl.deploy.coverage import CoverageCheck
+from croprl.deploy.ground import BOUNDS as GROUND_BOUNDS
 from croprl.deploy.ground import GroundCheck
+from croprl.deploy.watchdog import BOUNDS as WATCHDOG_BOUNDS
 from deploy_support import recording
 
 SPEED = 0.563
 TIMEOUT = 0.3
+BOUNDS = {WatchdogConfig: WATCHDOG_BOUNDS, GroundCheck: GROUND_BOUNDS}
 
 
 @pytest.fixture(scope="module")
@@ -118,40 +121,72 @@ def test_reset_forgets_the_stamps_a_new_run_starts_from(rec, follower):
 
 
 @pytest.mark.parametrize(
-    "make",
+    ("kind", "name", "value"),
     [
-        lambda: WatchdogConfig(scan_timeout=math.nan),
-        lambda: WatchdogConfig(scan_timeout=math.inf),
-        lambda: WatchdogConfig(scan_timeout=0.0),
-        lambda: WatchdogConfig(scan_timeout=-0.3),
-        lambda: WatchdogConfig(scan_timeout="0.3"),
-        lambda: WatchdogConfig(scan_timeout=True),
-        lambda: WatchdogConfig(min_points=0),
-        lambda: WatchdogConfig(min_points=1.5),
-        lambda: WatchdogConfig(min_occupied_cells=0),
-        lambda: WatchdogConfig(ground=None),
+        (WatchdogConfig, "scan_timeout", 1e9),  # check(86401) would never stop
+        (WatchdogConfig, "scan_timeout", 0.05),  # shorter than a revolution: every scan a fresh history
+        (WatchdogConfig, "scan_timeout", math.nan),
+        (WatchdogConfig, "scan_timeout", math.inf),
+        (WatchdogConfig, "scan_timeout", 0.0),
+        (WatchdogConfig, "scan_timeout", -0.3),
+        (WatchdogConfig, "scan_timeout", "0.3"),
+        (WatchdogConfig, "scan_timeout", True),
+        (WatchdogConfig, "min_points", 0),
+        (WatchdogConfig, "min_points", 1),
+        (WatchdogConfig, "min_points", 1.5),
+        (WatchdogConfig, "min_points", 100.0),
+        (WatchdogConfig, "min_points", 10**6),  # more than a revolution holds: never drives
+        (WatchdogConfig, "min_occupied_cells", 0),
+        (GroundCheck, "grace_scans", 10**9),  # a ground never seen again would never stop the robot
+        (GroundCheck, "grace_scans", -1),
+        (GroundCheck, "grace_scans", math.inf),
+        (GroundCheck, "tolerance", 1.0),  # a 1.40 m mount would pass for the trained 0.40 m
+        (GroundCheck, "tolerance", math.nan),
+        (GroundCheck, "tolerance", math.inf),
+        (GroundCheck, "max_tilt_deg", 90),
+        (GroundCheck, "max_tilt_deg", 14),  # no VLP-16 ring would point far enough down to see the ground
+        (GroundCheck, "min_returns", 0),
+        (GroundCheck, "min_returns", 3),  # any three leaves make a plane
+        (GroundCheck, "inlier_distance", 0.5),
+        (GroundCheck, "hypotheses", 1),
     ],
 )
-def test_a_watchdog_that_could_not_stop_is_refused(make):
-    with pytest.raises(DeployConfigError, match="WatchdogConfig"):
-        make()
+def test_a_setting_out_of_its_bounds_is_refused_naming_them(kind, name, value):
+    bounds = BOUNDS[kind][name]
+    with pytest.raises(DeployConfigError) as refused:
+        kind(**{name: value})
+    message = str(refused.value)
+    assert message.startswith(f"{kind.__name__}.{name}: must be ") and str(bounds) in message, message
+    assert repr(value) in message and "\n" not in message
+
+
+@pytest.mark.parametrize("kind", [WatchdogConfig, GroundCheck])
+def test_every_setting_takes_the_ends_of_its_bounds(kind):
+    for name, bounds in BOUNDS[kind].items():
+        for end in (bounds.low, bounds.high):
+            assert getattr(kind(**{name: end}), name) == end
+
+
+def test_silence_of_a_day_stops_at_the_longest_timeout(rec):
+    longest = WatchdogConfig(scan_timeout=3.0)
+    for start in (10.0, 1.7e9):  # a monotonic clock and the driver's epoch clock
+        follower = RowFollower(rec.onnx_path, longest)
+        assert follower.step(_cloud(rec, 0), stamp=start).v == SPEED
+        assert follower.check(start + 2.9) is None
+        assert follower.check(start + 86401) == STOP and follower.stop_code == "scan_timeout"
+        assert follower.check(start + 1e12) == STOP and follower.stop_code == "scan_timeout"
 
 
 @pytest.mark.parametrize(
     "make",
     [
+        lambda: WatchdogConfig(ground=None),
         lambda: ChannelCheck(tolerance_deg=math.nan),
         lambda: ChannelCheck(max_disagreement=1.0),
         lambda: ChannelCheck(max_unmatched=-0.1),
         lambda: CoverageCheck(min_coverage=math.nan),
         lambda: CoverageCheck(min_coverage=0.0),
         lambda: CoverageCheck(sectors=2),
-        lambda: GroundCheck(tolerance=math.nan),
-        lambda: GroundCheck(tolerance=math.inf),
-        lambda: GroundCheck(max_tilt_deg=90),
-        lambda: GroundCheck(min_returns=0),
-        lambda: GroundCheck(grace_scans=-1),
-        lambda: GroundCheck(grace_scans=math.inf),
     ],
 )
 def test_checks_that_could_not_fail_are_refused(make):

@@ -4,6 +4,15 @@
 training config fixed (row map, history, speed, omega limit, sensor channels, mount and minimum
 range) so that the robot runtime needs neither PyTorch nor the training code, and it names the ONNX
 file by its SHA-256 so that a JSON beside the wrong model is refused instead of driving wrongly.
+
+The JSON is held to what the robot can drive by: every entry has its type and range (a number given
+as a string, a NaN mount height or a repeated ring would each preprocess scans differently from
+training without any error), and it carries a SHA-256 of its own content, `config_sha256`, so that a
+hand edit is refused as the ONNX's would be. JSON exported before the hash was added is read with a
+warning: robots in the field carry such files, and their content is still checked entry by entry.
+
+`Bounds` is the one range check of every robot setting: this JSON's, the watchdog's, the ground
+check's and the ROS 2 node's parameters.
 """
 
 from __future__ import annotations
@@ -11,16 +20,90 @@ from __future__ import annotations
 import hashlib
 import json
 import math
-from dataclasses import asdict, dataclass, field
+import numbers
+import re
+import sys
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
 from croprl.rowmap import RowMapConfig
 
 FORMAT = "croprl-deploy-1"
+DIGEST_KEY = "config_sha256"
+_HEX64 = re.compile(r"[0-9a-f]{64}")
+_warned_unsigned: set[Path] = set()  # JSONs without a digest already warned about in this process
 
 
 class DeployConfigError(ValueError):
     """A deployment JSON or ONNX model that cannot be used, or that do not belong together."""
+
+
+@dataclass(frozen=True)
+class Bounds:
+    """The values a robot setting may take; `check` is the one refusal every setting goes through."""
+
+    low: float
+    high: float
+    unit: str = ""
+    whole: bool = False  # a whole number (an int; 3.0 is refused as a typo's likely sign)
+    open_low: bool = False  # `low` itself is refused (a speed or a height of 0)
+
+    def __str__(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        return f"{'(' if self.open_low else '['}{self.low:g}, {self.high:g}]{unit}"
+
+    def check(self, setting: str, value) -> float | int:
+        """`value` as a float (an int where whole), or a DeployConfigError naming the setting, bounds and value.
+
+        A bool is no number, and a string that reads as one is refused too: in a JSON or a parameter it
+        means the file was written by something other than the code that reads it."""
+        kind = numbers.Integral if self.whole else numbers.Real  # an int stands for a float: JSON's 1 is 1.0
+        number = None
+        if isinstance(value, kind) and not isinstance(value, bool):
+            number = int(value) if self.whole else float(value)
+        inside = number is not None and math.isfinite(number) and number <= self.high
+        if not (inside and (self.low < number if self.open_low else self.low <= number)):
+            what = "a whole number" if self.whole else "a number"
+            where = f" in {self}" if math.isfinite(self.low) or math.isfinite(self.high) else " (finite)"
+            given = f"the {type(value).__name__} {value!r}" if isinstance(value, str | bool) else repr(value)
+            raise DeployConfigError(f"{setting}: must be {what}{where}, got {given}")
+        return number
+
+
+MOUNT_HEIGHT = Bounds(0.15, 3.0, "m")  # below 0.15 m the ground check cannot see the ground (ground.LOWEST)
+ROW_SPACING = Bounds(0.3, 5.0, "m")  # narrower than the robot's 0.32 m body: no corridor; 5 m: wide orchards
+_TOP = {
+    "history": Bounds(1, 100, whole=True),
+    "speed": Bounds(0, 3.0, "m/s", open_low=True),
+    "omega_max": Bounds(0, 2 * math.pi, "rad/s", open_low=True),
+    "control_dt": Bounds(0.01, 1.0, "s"),  # a VLP-16 spins at 5-20 Hz, one scan per control step
+    "observation_size": Bounds(1, 10**7, whole=True),
+}
+_SENSOR = {
+    "elevations_deg": Bounds(-89.0, 89.0, "deg"),  # each ring's
+    "rings": Bounds(0, 127, whole=True),  # each ring read; and it must index elevations_deg
+    "min_range": Bounds(0.0, 1000.0, "m"),
+    "max_range": Bounds(0.0, 1000.0, "m", open_low=True),
+    "mount_x": Bounds(-5.0, 5.0, "m"),
+    "mount_y": Bounds(-5.0, 5.0, "m"),
+    "mount_height": MOUNT_HEIGHT,
+}
+
+
+def _set(obj, name: str, value) -> None:
+    object.__setattr__(obj, name, value)  # frozen: store the checked value, an int given for a float as a float
+
+
+def _sequence(setting: str, value, bounds: Bounds) -> tuple:
+    if not isinstance(value, list | tuple) or not value:
+        raise DeployConfigError(f"{setting}: must be a non-empty list, got {value!r}")
+    return tuple(bounds.check(f"{setting}[{k}]", item) for k, item in enumerate(value))
+
+
+def _text(setting: str, value) -> str:
+    if not isinstance(value, str) or not value:
+        raise DeployConfigError(f"{setting}: must be a non-empty string, got {value!r}")
+    return value
 
 
 @dataclass(frozen=True)
@@ -32,6 +115,23 @@ class SensorConfig:
     mount_x: float  # m, sensor position in the robot frame
     mount_y: float  # m
     mount_height: float  # m, above the ground: the row map's height band is relative to it
+
+    def __post_init__(self):
+        for name, bounds in _SENSOR.items():
+            setting, value = f"sensor.{name}", getattr(self, name)
+            many = name in ("elevations_deg", "rings")
+            _set(self, name, _sequence(setting, value, bounds) if many else bounds.check(setting, value))
+        elevations, rings = self.elevations_deg, self.rings
+        if any(b <= a for a, b in zip(elevations, elevations[1:], strict=False)):
+            raise DeployConfigError(f"sensor.elevations_deg: must ascend with the ring number, got {list(elevations)}")
+        if any(b <= a for a, b in zip(rings, rings[1:], strict=False)):
+            raise DeployConfigError(f"sensor.rings: must be ascending without repeats, got {list(rings)}")
+        if rings[-1] >= len(elevations):
+            raise DeployConfigError(
+                f"sensor.rings: {list(rings)} must index sensor.elevations_deg (rings 0..{len(elevations) - 1})"
+            )
+        if not self.min_range < self.max_range:
+            raise DeployConfigError(f"sensor.min_range: {self.min_range} must be below max_range {self.max_range}")
 
 
 @dataclass(frozen=True)
@@ -51,8 +151,19 @@ class DeployConfig:
     source: dict = field(default_factory=dict)  # where it came from: checkpoint, iteration, preset, world
 
     def __post_init__(self):
+        for name, kind in (("row_map", RowMapConfig), ("sensor", SensorConfig), ("source", dict)):
+            if not isinstance(getattr(self, name), kind):
+                raise DeployConfigError(f"{name}: must be a {kind.__name__}, got {getattr(self, name)!r}")
+        for name, bounds in _TOP.items():
+            _set(self, name, bounds.check(name, getattr(self, name)))
         if not isinstance(self.last_command, bool):
             raise DeployConfigError(f"last_command must be true or false, got {self.last_command!r}")
+        for name in ("model_file", "model_sha256", "croprl_version"):
+            _text(name, getattr(self, name))
+        if Path(self.model_file).name != self.model_file or self.model_file in (".", ".."):
+            raise DeployConfigError(f"model_file: must be a file name beside the JSON, got {self.model_file!r}")
+        if not _HEX64.fullmatch(self.model_sha256):
+            raise DeployConfigError(f"model_sha256: must be 64 lowercase hex digits, got {self.model_sha256!r}")
         expected = self.history * self.row_map.cells_x * self.row_map.cells_y + int(self.last_command)
         if self.observation_size != expected:
             last = " + 1 (the last action)" if self.last_command else ""
@@ -60,19 +171,16 @@ class DeployConfig:
                 f"observation_size {self.observation_size} != history {self.history} x row map "
                 f"{self.row_map.cells_x} x {self.row_map.cells_y}{last} = {expected}"
             )
-        for name in ("speed", "omega_max", "control_dt"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise DeployConfigError(f"{name} must be a finite number > 0, got {value!r}")
-        s = self.sensor
-        if not s.rings or any(not 0 <= r < len(s.elevations_deg) for r in s.rings):
-            raise DeployConfigError(f"sensor.rings {s.rings} must index sensor.elevations_deg")
-        if not 0 <= s.min_range < s.max_range:
-            raise DeployConfigError(f"sensor.min_range {s.min_range} must be in [0, max_range {s.max_range})")
 
     def to_json(self) -> str:
-        body = {"format": FORMAT, **asdict(self)}
-        return json.dumps(body, indent=2) + "\n"
+        # through JSON and back first, so that the digest is of exactly what a reader parses (lists, str keys)
+        body = json.loads(json.dumps({"format": FORMAT, **asdict(self)}))
+        signed = {}
+        for key, value in body.items():
+            signed[key] = value
+            if key == "model_sha256":  # the two digests side by side
+                signed[DIGEST_KEY] = config_sha256(body)
+        return json.dumps(signed, indent=2) + "\n"
 
     def write(self, path: str | Path) -> Path:
         path = Path(path)
@@ -81,42 +189,89 @@ class DeployConfig:
 
     @staticmethod
     def read(path: str | Path) -> DeployConfig:
+        """The JSON at `path`, refused where it was edited after export (its `config_sha256`)."""
         path = Path(path)
         try:
-            body = json.loads(path.read_text())
+            body = json.loads(path.read_text(), object_pairs_hook=_unique_keys)
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
             raise DeployConfigError(f"{path} is not a readable deployment JSON ({error})") from error
+        except DeployConfigError as error:
+            raise DeployConfigError(f"{path}: {error}") from None
+        if isinstance(body, dict) and body.get("format") == FORMAT:
+            _check_digest(body, path)
         return DeployConfig.from_dict(body, where=str(path))
 
     @staticmethod
     def from_dict(body: dict, where: str = "deployment config") -> DeployConfig:
+        """The config a parsed JSON describes, every entry checked (its digest is `read`'s to check)."""
         if not isinstance(body, dict) or body.get("format") != FORMAT:
             raise DeployConfigError(f"{where} is not a croprl deployment config (no format {FORMAT!r})")
         try:
-            return DeployConfig(
-                row_map=RowMapConfig(**body["row_map"]),
-                sensor=SensorConfig(
-                    **{
-                        **body["sensor"],
-                        "elevations_deg": tuple(body["sensor"]["elevations_deg"]),
-                        "rings": tuple(body["sensor"]["rings"]),
-                    }
-                ),
-                history=int(body["history"]),
-                speed=float(body["speed"]),
-                omega_max=float(body["omega_max"]),
-                control_dt=float(body["control_dt"]),
-                model_file=str(body["model_file"]),
-                model_sha256=str(body["model_sha256"]),
-                observation_size=int(body["observation_size"]),
-                croprl_version=str(body["croprl_version"]),
-                last_command=body.get("last_command", False),  # JSON written before it: maps only
-                source=dict(body.get("source", {})),
+            top = _entries(body, DeployConfig, "", extra=("format", DIGEST_KEY), optional=("last_command", "source"))
+            top["row_map"] = RowMapConfig(**_row_map(top["row_map"]))
+            top["sensor"] = SensorConfig(**_entries(top["sensor"], SensorConfig, "sensor."))
+            return DeployConfig(**top)
+        except (DeployConfigError, ValueError) as error:  # RowMapConfig's own checks raise ValueError
+            raise DeployConfigError(f"{where}: {error}") from None
+
+
+def config_sha256(body: dict) -> str:
+    """The SHA-256 of a deployment JSON's parsed content without its own digest, in canonical form
+    (sorted keys, no whitespace): the same whatever the indentation or key order of the file."""
+    content = {key: value for key, value in body.items() if key != DIGEST_KEY}
+    return hashlib.sha256(json.dumps(content, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+
+
+def _unique_keys(pairs: list) -> dict:
+    """json's object hook: a key given twice is refused (json.loads would keep the last one silently)."""
+    body = {}
+    for key, value in pairs:
+        if key in body:
+            raise DeployConfigError(f"entry {key!r} appears twice")
+        body[key] = value
+    return body
+
+
+def _check_digest(body: dict, path: Path) -> None:
+    if DIGEST_KEY not in body:
+        if path.resolve() not in _warned_unsigned:
+            _warned_unsigned.add(path.resolve())
+            print(
+                f"warning: {path} carries no {DIGEST_KEY} (exported before croprl checked its JSON for edits): "
+                "its entries are checked, but an edit to them cannot be told; export the policy again to add it",
+                file=sys.stderr,
             )
-        except DeployConfigError:
-            raise
-        except (KeyError, TypeError, ValueError) as error:
-            raise DeployConfigError(f"{where}: missing or malformed entry ({type(error).__name__}: {error})") from error
+        return
+    if body[DIGEST_KEY] != config_sha256(body):
+        raise DeployConfigError(
+            f"{path} was edited after export: its content does not match its {DIGEST_KEY} "
+            "(export the policy again with `croprl export`)"
+        )
+
+
+def _entries(body, kind, prefix: str, extra: tuple = (), optional: tuple = ()) -> dict:
+    """A JSON object's entries for dataclass `kind`: every field there (but `optional`), nothing else."""
+    where = prefix.rstrip(".") or "the JSON"
+    if not isinstance(body, dict):
+        raise DeployConfigError(f"{where}: must be an object, got {body!r}")
+    names = [f.name for f in fields(kind)]
+    unknown = sorted(set(body) - set(names) - set(extra))
+    if unknown:
+        raise DeployConfigError(f"{prefix}{unknown[0]}: unknown entry (known: {', '.join(names)})")
+    missing = [name for name in names if name not in body and name not in optional]
+    if missing:
+        raise DeployConfigError(f"{prefix}{missing[0]}: missing")
+    return {name: body[name] for name in names if name in body}
+
+
+def _row_map(body) -> dict:
+    """The row map's entries, each a number (spacing_reference may be null); RowMapConfig checks the rest."""
+    entries = _entries(body, RowMapConfig, "row_map.", optional=("spacing_reference",))
+    anything = Bounds(-math.inf, math.inf)
+    for name, value in entries.items():
+        if not (name == "spacing_reference" and value is None):
+            anything.check(f"row_map.{name}", value)
+    return entries
 
 
 def sha256_of(path: str | Path) -> str:

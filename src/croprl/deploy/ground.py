@@ -10,6 +10,9 @@ ground, so the best plane is no ground at all where returns lie well beneath it 
 of a layer hiding the ground, plants cut at some height by a plane through them). Only rings
 pointing further down than the largest accepted tilt are used, so that each of them points at the
 ground whichever way the robot leans.
+
+Every setting of the check has bounds (`BOUNDS`): a tolerance of a metre or a grace of 10**9 scans
+would be a check that never stops the robot.
 """
 
 from __future__ import annotations
@@ -20,6 +23,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from croprl.deploy.config import Bounds
+
 SAMPLE = 128  # returns the hypotheses are scored on
 FITTED = 512  # returns the plane is refined on (every k-th candidate): a millimetre, well inside the tolerance
 SEED = 20240601  # the same hypotheses for the same scan: a replay repeats the robot's decisions
@@ -28,6 +33,18 @@ LOWEST = 0.10  # m, planes nearer the sensor are not looked for: a leaf touching
 BELOW = 0.15  # m, a return this far beneath a plane is below it: more than ground that bends away within 2.5 m
 # (10 cm on a crest of 3-degree undulations 12 m long), less than the gap under the lowest leaves
 MAX_BELOW = 0.10  # share of the downward rings' returns below the plane allowed (the ground through gaps in leaves)
+
+
+BOUNDS = {
+    # past a whole 0.1 m level of the row map's height band, the band reads other parts of the plants
+    "tolerance": Bounds(0.005, 0.10, "m"),
+    # a VLP-16's lowest ring (-15 deg) must point further down than max_tilt_deg + 1 (`rings`)
+    "max_tilt_deg": Bounds(1.0, 12.0, "deg"),
+    "min_returns": Bounds(50, 3600, whole=True),  # 3600: two rings' revolution, all that max_tilt_deg 12 leaves
+    "inlier_distance": Bounds(0.01, 0.10, "m"),  # wider: the plants' lowest leaves would be on the plane
+    "grace_scans": Bounds(0, 30, whole=True),  # 3 s at 10 Hz, the watchdog's longest scan_timeout
+    "hypotheses": Bounds(16, 4096, whole=True),
+}
 
 
 @dataclass(frozen=True)
@@ -40,14 +57,8 @@ class GroundCheck:
     hypotheses: int = 256  # RANSAC planes per scan: misses a ground that is a third of the returns with p < 1e-4
 
     def __post_init__(self):
-        for name, low, high in (("tolerance", 0, 1), ("max_tilt_deg", 0, 30), ("inlier_distance", 0, 0.5)):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and low < value <= high):
-                raise ValueError(f"GroundCheck.{name} must be a number in ({low}, {high}], got {value!r}")
-        for name, low in (("min_returns", 3), ("grace_scans", 0), ("hypotheses", 1)):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and not isinstance(value, bool) and value >= low):
-                raise ValueError(f"GroundCheck.{name} must be a whole number >= {low}, got {value!r}")
+        for name, bounds in BOUNDS.items():
+            object.__setattr__(self, name, bounds.check(f"GroundCheck.{name}", getattr(self, name)))
 
     def rings(self, elevations_deg) -> np.ndarray:
         """(channels + 1,) bool by channel (the last entry: no channel): the rings that can see the ground."""

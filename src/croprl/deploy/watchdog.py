@@ -5,6 +5,12 @@ forgot the last stamp would let a repeated stamp drive every other scan. Silence
 last usable scan; `check(now)` on a clock behind the scans' stamps cannot time anything (stamps
 from the driver's epoch clock, `now` from a monotonic one), so it stops the robot instead of
 waiting for a timeout that would never come.
+
+Every limit has bounds (`BOUNDS`, the same for `WatchdogConfig` and the ROS 2 node's parameters): a
+scan_timeout of 1e9 s, say, would be a watchdog that never barks. The longest allowed silence,
+3 s, is 1.7 m at 0.563 m/s: still inside the 3 m the last row map saw ahead. The shortest is one and
+a half revolutions at 10 Hz, since a gap longer than the timeout restarts the history: any shorter
+and every scan would start a fresh one.
 """
 
 from __future__ import annotations
@@ -13,10 +19,17 @@ import math
 from dataclasses import dataclass, field
 
 from croprl.deploy.channels import ChannelCheck
-from croprl.deploy.config import DeployConfigError
+from croprl.deploy.config import Bounds, DeployConfigError
 from croprl.deploy.coverage import CoverageCheck
 from croprl.deploy.ground import GroundCheck
 from croprl.deploy.reasons import BAD_STAMP, CLOCK_MISMATCH, NO_SCAN_YET, SCAN_TIMEOUT, STALE_STAMP, ScanError
+
+BOUNDS = {
+    "scan_timeout": Bounds(0.15, 3.0, "s"),
+    # a scan of the four middle rings has 7200 points at most: a larger minimum would never drive
+    "min_points": Bounds(50, 7200, whole=True),
+    "min_occupied_cells": Bounds(4, 900, whole=True),  # fewer: one plant (2-4 cells) would pass for a row
+}
 
 
 @dataclass(frozen=True)
@@ -29,15 +42,8 @@ class WatchdogConfig:
     ground: GroundCheck = field(default_factory=GroundCheck)
 
     def __post_init__(self):
-        timeout = self.scan_timeout
-        if not (isinstance(timeout, int | float) and not isinstance(timeout, bool) and math.isfinite(timeout)):
-            raise DeployConfigError(f"WatchdogConfig.scan_timeout must be a finite number of seconds, got {timeout!r}")
-        if not timeout > 0:
-            raise DeployConfigError(f"WatchdogConfig.scan_timeout must be > 0 s, got {timeout!r}")
-        for name in ("min_points", "min_occupied_cells"):
-            value = getattr(self, name)
-            if not (isinstance(value, int) and not isinstance(value, bool) and value >= 1):
-                raise DeployConfigError(f"WatchdogConfig.{name} must be a whole number >= 1, got {value!r}")
+        for name, bounds in BOUNDS.items():
+            object.__setattr__(self, name, bounds.check(f"WatchdogConfig.{name}", getattr(self, name)))
         for name, kind in (("channel_check", ChannelCheck), ("coverage", CoverageCheck), ("ground", GroundCheck)):
             if not isinstance(getattr(self, name), kind):
                 raise DeployConfigError(f"WatchdogConfig.{name} must be a {kind.__name__}")
