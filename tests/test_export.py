@@ -82,3 +82,47 @@ def test_cli_export_errors(tmp_path, capsys):
     (tmp_path / "broken.pt").write_bytes(b"not a checkpoint")
     assert main(["export", str(tmp_path / "broken.pt")]) == 2
     assert "not a readable croprl checkpoint" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("failing", ["policy.onnx", "policy.json"])
+def test_a_failed_export_over_a_working_one_leaves_the_old_pair_working(exported, tmp_path, monkeypatch, capsys,
+                                                                        failing):
+    import errno
+    import os
+    import shutil
+
+    from croprl.deploy import atomic
+    from croprl.deploy.config import find_config
+    from disk_support import failing_os
+
+    _, onnx_path, json_path = exported
+    out = tmp_path / "export"
+    out.mkdir()
+    old = {path.name: shutil.copy(path, out / path.name) for path in (onnx_path, json_path)}
+    before = {name: (out / name).read_bytes() for name in old}
+    other = small_checkpoint(tmp_path / "other.pt", seed=2)  # a different model: a mixed pair would show
+    monkeypatch.setattr(atomic, "os", failing_os(errno.ENOSPC, "open", only=failing))  # the disk fills there
+    assert main(["export", str(other), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == f"croprl export: error: cannot write {out / failing}: {os.strerror(errno.ENOSPC)}; " \
+                  "the previous file there is kept\n"
+    monkeypatch.undo()
+    assert {name: (out / name).read_bytes() for name in old} == before
+    assert sorted(p.name for p in out.iterdir()) == ["policy.json", "policy.onnx"]  # no temporaries left
+    config, model = find_config(out)  # the old pair still loads, its hash checked
+    assert model == out / "policy.onnx" and config.model_sha256 == sha256_of(model)
+
+
+@pytest.mark.parametrize("bad", [float("nan"), float("inf")])
+def test_export_refuses_a_checkpoint_whose_weights_are_not_finite(tmp_path, capsys, bad):
+    from croprl.checkpoint import load_checkpoint, save_checkpoint
+
+    checkpoint = small_checkpoint(tmp_path / "diverged.pt", seed=1)
+    payload = load_checkpoint(checkpoint)
+    name = next(k for k, v in payload["actor_state_dict"].items() if v.is_floating_point() and v.ndim == 2)
+    payload["actor_state_dict"][name][0, 0] = bad  # one weight of a diverged run is enough to command NaN
+    save_checkpoint(payload, checkpoint)
+    assert main(["export", str(checkpoint), "--out", str(tmp_path / "export")]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"croprl export: error: {checkpoint}: tensor {name} holds 1 NaN or infinite value")
+    assert err.count("\n") == 1 and not (tmp_path / "export").exists()

@@ -153,6 +153,16 @@ def test_reset_mask_resets_only_those_environments():
         env.reset(options={"typo": 1})
 
 
+@pytest.mark.parametrize("seed", [2**64, 2**63, -1, 1.5, True, "3"])
+def test_a_seed_the_field_hashing_cannot_take_is_refused_and_the_env_goes_on(seed):
+    env = make()
+    first, _ = env.reset(seed=2**63 - 1)  # the largest seed an int64 field seed holds
+    with pytest.raises(ValueError, match=r"reset: seed must be a whole number in \[0, 2\*\*63\)"):
+        env.reset(seed=seed)
+    again, _ = env.reset(seed=2**63 - 1)
+    assert np.array_equal(first, again)  # still usable: the same seed replays the same observations
+
+
 def test_a_closed_env_raises():
     env = make()
     env.reset(seed=0)

@@ -35,6 +35,7 @@ SIMULATOR_LIBRARIES = {
 # croprl's modules a robot install may load (and croprl.deploy.*); every other one is the simulator's side
 ROBOT_MODULES = {
     "croprl", "croprl.deploy", "croprl.rowmap", "croprl.policy_io", "croprl.cli", "croprl.extras", "croprl.presets",
+    "croprl.config_spec",
 }  # fmt: skip
 ROBOT_LIBRARIES = {"numpy", "onnxruntime", "rosbags", "pypcd4", "rclpy", "sensor_msgs", "geometry_msgs"}
 

@@ -204,7 +204,7 @@ def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
 @pytest.mark.parametrize(
     "override, message",
     [
-        ("algorithm.learning_rate=abc", "algorithm.learning_rate must be a number > 0"),
+        ("algorithm.learning_rate=abc", "algorithm.learning_rate must be a finite number > 0"),
         ("eval.interval=0", "eval.interval must be a whole number >= 1"),
         ("num_steps_per_env=0", "num_steps_per_env must be a whole number >= 1"),
         ("iterations=0", "iterations must be a whole number >= 1"),

@@ -42,7 +42,7 @@ def test_a_world_file_names_its_base_and_changes_what_it_lists(tmp_path):
     "text, message",
     [
         ("robot: {lagg: 0.1}", "unknown key world.robot.lagg"),
-        ("robot: {lag: -1}", "world.robot: RobotConfig.lag"),
+        ("robot: {lag: -1}", "world.robot.lag: RobotConfig.lag"),
         ("robot: {lag: abc}", "RobotConfig.lag"),
         ("reward: {smoothness_sigma: 0}", "RewardConfig.smoothness_sigma"),
         ("episode: 3", "world.episode must be a mapping"),

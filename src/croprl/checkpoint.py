@@ -1,18 +1,20 @@
 """Checkpoints: written atomically, read without unpickling arbitrary objects.
 
 A checkpoint is a plain dict of tensors, numbers, strings, lists and dicts (rsl-rl's state dicts, the
-iteration, the run's config). It is written to a temporary file beside the target and renamed over
-it, so a run killed at any moment leaves the previous checkpoint intact; it is read with
-`torch.load(weights_only=True)`, so a file someone handed you cannot run code.
+iteration, the run's config). It is written through `croprl.deploy.atomic` (a temporary file beside
+the target, synced and renamed over it), so a run killed at any moment or a disk that fills leaves
+the previous checkpoint intact; it is read with `torch.load(weights_only=True)`, so a file someone
+handed you cannot run code.
 """
 
 from __future__ import annotations
 
-import os
-import tempfile
+import io
 from pathlib import Path
 
 import torch
+
+from croprl.deploy.atomic import WriteError, atomic_write
 
 FORMAT = "croprl-checkpoint-1"
 
@@ -21,24 +23,24 @@ class CheckpointError(ValueError):
     """A file that is not a readable croprl checkpoint."""
 
 
+class CheckpointWriteError(WriteError, CheckpointError):
+    """A checkpoint that could not be written (an OSError, as every failed write, and a CheckpointError
+    for the callers that catch those); the previous checkpoint at its path is kept."""
+
+    kind = "checkpoint"
+
+
 def save_checkpoint(payload: dict, path: str | Path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     try:
-        with os.fdopen(fd, "wb") as handle:
-            torch.save({"format": FORMAT, **payload}, handle)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(tmp, path)
-    except OSError as error:  # a full disk, a read-only or vanished directory
-        Path(tmp).unlink(missing_ok=True)
-        raise CheckpointError(
-            f"could not write {path} ({error.strerror or error}); the previous checkpoint there is kept"
-        ) from error
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+        with atomic_write(path) as handle:
+            # serialized in memory first: torch reports a failed write to a file as a RuntimeError that
+            # has lost its cause, while the handle's own write raises the OSError (ENOSPC, EROFS, ...)
+            buffer = io.BytesIO()
+            torch.save({"format": FORMAT, **payload}, buffer)
+            handle.write(buffer.getbuffer())
+    except WriteError as error:
+        raise CheckpointWriteError(error.errno, error.strerror, error.filename) from error
     return path
 
 

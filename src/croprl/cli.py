@@ -18,8 +18,16 @@ from croprl.extras import install_hint, missing_extra
 def _scan(args) -> int:
     import numpy as np
 
-    from croprl.scan_tool import draw_scan, take_scan
+    from croprl.deploy.atomic import atomic_write, check_writable
+    from croprl.scan_tool import check_image_path, draw_scan, take_scan
 
+    out = Path(args.out)
+    if out.suffix != ".npz":  # NumPy's own rule for a savez path, kept now that it writes to a handle
+        out = out.with_name(out.name + ".npz")
+    png = (out.with_suffix(".png") if args.png == "auto" else Path(args.png)) if args.png else None
+    check_writable(out, "--out")  # before the scan: a result that cannot be saved is not worth casting
+    if png is not None:
+        check_writable(check_image_path(png, "--png"), "--png")
     scan = take_scan(
         world_name=args.world,
         noise_free=args.noise_free,
@@ -32,16 +40,14 @@ def _scan(args) -> int:
         row_spacing=args.row_spacing,
         plant_spacing=args.plant_spacing,
     )
-    out = Path(args.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    np.savez_compressed(out, **scan)
+    with atomic_write(out) as handle:
+        np.savez_compressed(handle, **scan)
     hits = int(np.isfinite(scan["points"][:, 0]).sum())
     print(
         f"wrote {out}: {hits} of {len(scan['points'])} rays hit, {len(scan['plants'])} plants and "
         f"{len(scan['leaves'])} leaves in range, row map occupancy {scan['row_map'].mean():.3f}"
     )
-    if args.png:
-        png = out.with_suffix(".png") if args.png == "auto" else Path(args.png)
+    if png is not None:
         draw_scan(scan, png)
         print(f"wrote {png}")
     return 0
@@ -231,10 +237,21 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _destination(args) -> str | None:
+    """Where the command writes: named for an OSError that names no file (a bare write() on a full disk)."""
+    return next((getattr(args, name) for name in ("out", "resume", "runs_dir") if getattr(args, name, None)), None)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.run(args)
+    # first: a CheckpointWriteError is a ValueError too, and this is its line
+    except OSError as error:  # a full or read-only disk, a vanished directory: which path, and why
+        from croprl.deploy.atomic import failure_line
+
+        print(f"croprl {args.command}: error: {failure_line(error, _destination(args))}", file=sys.stderr)
+        return 2
     except ValueError as error:  # includes CheckpointError
         print(f"croprl {args.command}: error: {error}", file=sys.stderr)
         return 2

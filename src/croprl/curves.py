@@ -10,6 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from croprl.deploy.atomic import atomic_write
+
 # curve: (its tag in the older logs, its tag on rsl-rl's runner)
 CURVES = {
     "return": ("train/mean_return", "Train/mean_reward"),
@@ -108,7 +110,9 @@ def _save(fig, path: str | Path) -> Path:
 
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    try:
+        with atomic_write(path) as handle:  # a report's figure is whole or absent, as its tables
+            fig.savefig(handle, format=path.suffix[1:].lower() or "png", dpi=100)
+    finally:
+        plt.close(fig)
     return path

@@ -11,6 +11,7 @@ rsl-rl's own exporter fixes the batch at 1, hence this one.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import logging
 import warnings
@@ -20,7 +21,8 @@ import torch
 
 from croprl import __version__
 from croprl.controllers.policy import load_policy
-from croprl.deploy.config import DeployConfig, SensorConfig, sha256_of
+from croprl.deploy.atomic import AtomicFiles, check_writable, write_bytes
+from croprl.deploy.config import DeployConfig, SensorConfig
 
 OPSET = 18
 
@@ -38,6 +40,11 @@ class _MeanAction(torch.nn.Module):
 
 def export_onnx(actor, observation_size: int, path: str | Path) -> Path:
     """The actor's mean action (normalizer included) as ONNX: "obs" (batch, size) -> "actions" (batch, 1)."""
+    return write_bytes(path, onnx_bytes(actor, observation_size))
+
+
+def onnx_bytes(actor, observation_size: int) -> bytes:
+    """The ONNX model of `export_onnx`, serialized in memory: the file is then written like every other result."""
     model = _MeanAction(actor).eval()
     example = torch.zeros(2, observation_size)
     # the exporter narrates every pass on stdout and logs that torchvision is absent; a CLI user wants one line
@@ -46,10 +53,10 @@ def export_onnx(actor, observation_size: int, path: str | Path) -> Path:
     with warnings.catch_warnings(), contextlib.redirect_stdout(io.StringIO()):
         warnings.simplefilter("ignore")
         quiet.setLevel(logging.ERROR)
-        torch.onnx.export(
+        program = torch.onnx.export(
             model,
             (example,),
-            path,
+            None,
             input_names=["obs"],
             output_names=["actions"],
             dynamic_shapes=({0: torch.export.Dim("batch", min=1)},),
@@ -59,7 +66,19 @@ def export_onnx(actor, observation_size: int, path: str | Path) -> Path:
             verbose=False,
         )
         quiet.setLevel(level)
-    return Path(path)
+    return program.model_proto.SerializeToString()
+
+
+def check_finite(actor, checkpoint: str | Path) -> None:
+    """A checkpoint whose weights hold NaN or inf (a diverged run) exports a policy that commands NaN:
+    refused here, naming the tensor, instead of on the robot."""
+    for name, tensor in actor.state_dict().items():
+        if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+            bad = int((~torch.isfinite(tensor)).sum())
+            raise ValueError(
+                f"{checkpoint}: tensor {name} holds {bad} NaN or infinite value(s) of {tensor.numel()}; "
+                "a policy with them cannot drive, so it is not exported"
+            )
 
 
 def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = None) -> tuple[Path, Path]:
@@ -71,6 +90,7 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
         raise ValueError(
             f"{loaded.path} was trained on {loaded.observation!r} observations; only row-map policies can be exported"
         )
+    check_finite(loaded.actor, loaded.path)
     world = loaded.world
     if out_dir is None:
         source = Path(run_or_checkpoint)
@@ -78,11 +98,11 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise ValueError(f"--out {out_dir} is a file: give a directory for policy.onnx and policy.json")
-    out_dir.mkdir(parents=True, exist_ok=True)
     onnx_path, json_path = out_dir / "policy.onnx", out_dir / "policy.json"
+    check_writable(onnx_path, "--out")  # before the graph is built
 
     size = loaded.history * world.row_map.cells_x * world.row_map.cells_y + int(loaded.last_command)
-    export_onnx(loaded.actor, size, onnx_path)
+    model = onnx_bytes(loaded.actor, size)
 
     lidar, robot = world.lidar.nominal(), world.robot.nominal()  # the robot deployed: one, not a range
     config = DeployConfig(
@@ -101,7 +121,7 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
         omega_max=robot.omega_max,
         control_dt=robot.control_dt,
         model_file=onnx_path.name,
-        model_sha256=sha256_of(onnx_path),
+        model_sha256=hashlib.sha256(model).hexdigest(),
         observation_size=size,
         croprl_version=__version__,
         last_command=loaded.last_command,
@@ -112,5 +132,9 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
             "world_config": world.to_dict(),
         },
     )
-    config.write(json_path)
+    # both or neither: over a working export, a failure here leaves the old pair as it was (and the
+    # JSON, which names its model by hash, is replaced last)
+    with AtomicFiles() as files:
+        files.open(onnx_path).write(model)
+        config.write(files.path(json_path))
     return onnx_path, json_path

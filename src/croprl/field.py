@@ -16,11 +16,12 @@ tensor `seeds` (envs): every environment has its own field.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import torch
 
 from croprl._jit import njit
+from croprl.config_spec import SEED, Spec, check_fields, number, refuse, setting, whole
 from croprl.hashing import combine, lowbias32, torch_combine, torch_lowbias32, torch_uniform, uniform
 
 # Columns of a field-parameter row (compile-time constants inside Numba kernels).
@@ -53,39 +54,67 @@ _LEAF_KEY_OFFSET = 1000
 
 Range = float | tuple[float, float]
 
+# Bounds beyond which a value is a slip of units or a typo, not a plantation, and which would cost
+# the caster without limit: every plant within the LiDAR's range is generated for each scan (1 cm
+# plant spacing over 200 m of 2 x 50 rows is 2 million stalks), leaves and rows multiply it
+MIN_PLANT_SPACING = 0.01  # m
+MAX_ROWS_PER_SIDE = 50
+MAX_LEAVES_PER_PLANT = 32
+MAX_ROW_LENGTH = 10_000.0  # m (SPEC.md: rows of 100 m and of 1 km alike)
+
+
+def _length(at_most: float, positive: bool = False) -> Spec:
+    """A length in m, at most `at_most`, that may be drawn per environment."""
+    low = {"above": 0.0} if positive else {"at_least": 0.0}
+    return number(**low, at_most=at_most, pair=True)
+
 
 @dataclass
 class FieldConfig:
     """A plantation. Any numeric field may be a (min, max) pair: each environment then draws its own
     value uniformly at every reset, so one batch can hold straight and curved fields at once."""
 
-    amplitude: Range = 0.20  # m, A of c(x) = A sin(f x); 0 is the straight field
-    frequency: Range = 1.8  # rad/m, f of c(x)
-    row_spacing: Range = 0.70  # m
-    plant_spacing: Range = 0.25  # m
-    jitter: Range = 0.02  # m, plants jittered by U(-jitter, jitter) in x and y
-    gap_prob: Range = 0.0  # probability that a plant is missing
-    radius_min: float = 0.010  # m, stalk radius ~ U(radius_min, radius_max)
-    radius_max: float = 0.020  # m
-    height_min: Range = 1.0  # m, stalk height ~ U(height_min, height_max)
-    height_max: Range = 2.0  # m
-    leaves_per_plant: int | tuple[int, int] = 4  # 0 gives bare stalks; a (min, max) pair: a growth stage per field
-    leaf_height_min: Range = 0.15  # m
-    leaf_height_max: Range = 1.2  # m
-    leaf_reach_min: Range = 0.10  # m
-    leaf_reach_max: Range = 0.35  # m
-    leaf_droop_max: Range = 0.15  # m
-    leaf_width_min: Range = 0.02  # m
-    leaf_width_max: Range = 0.05  # m
-    rows_per_side: int = 3  # n: rows -n .. n-1
-    row_length: Range = 100.0  # m, plants stand for 0 <= x <= row_length
-    seed: int | None = None  # fixed field seed; None draws a new one per environment and reset
+    # m, A of c(x) = A sin(f x); 0 is the straight field
+    amplitude: Range = setting(0.20, number(at_least=0.0, pair=True))
+    frequency: Range = setting(1.8, number(at_least=0.0, pair=True))  # rad/m, f of c(x)
+    row_spacing: Range = setting(0.70, number(above=0.0, pair=True))  # m
+    plant_spacing: Range = setting(0.25, number(at_least=MIN_PLANT_SPACING, pair=True))  # m
+    jitter: Range = setting(0.02, _length(1.0))  # m, plants jittered by U(-jitter, jitter) in x and y
+    gap_prob: Range = setting(0.0, number(at_least=0.0, at_most=1.0, pair=True))  # probability a plant is missing
+    radius_min: float = setting(0.010, _length(0.5, positive=True))  # m, stalk radius ~ U(radius_min, radius_max)
+    radius_max: float = setting(0.020, _length(0.5, positive=True))  # m
+    height_min: Range = setting(1.0, _length(10.0, positive=True))  # m, stalk height ~ U(height_min, height_max)
+    height_max: Range = setting(2.0, _length(10.0, positive=True))  # m
+    # 0 gives bare stalks; a (min, max) pair: a growth stage per field
+    leaves_per_plant: int | tuple[int, int] = setting(4, whole(at_least=0, at_most=MAX_LEAVES_PER_PLANT, pair=True))
+    leaf_height_min: Range = setting(0.15, _length(10.0))  # m
+    leaf_height_max: Range = setting(1.2, _length(10.0))  # m
+    leaf_reach_min: Range = setting(0.10, _length(2.0))  # m
+    leaf_reach_max: Range = setting(0.35, _length(2.0))  # m
+    leaf_droop_max: Range = setting(0.15, _length(2.0))  # m
+    leaf_width_min: Range = setting(0.02, _length(1.0))  # m
+    leaf_width_max: Range = setting(0.05, _length(1.0))  # m
+    rows_per_side: int = setting(3, whole(at_least=1, at_most=MAX_ROWS_PER_SIDE))  # n: rows -n .. n-1
+    # m, plants stand for 0 <= x <= row_length
+    row_length: Range = setting(100.0, _length(MAX_ROW_LENGTH, positive=True))
+    # fixed field seed; None draws a new one per environment and reset
+    seed: int | None = setting(None, replace(SEED, optional=True))
     # 1/m, a bound on the centre line's peak curvature A f^2: a drawn (f, A) beyond it gets the
     # largest A within it. Bounds the distribution by what a robot can turn, not f and A apart
-    max_curvature: float | None = None
+    max_curvature: float | None = setting(None, number(above=0.0, optional=True))
 
     def __post_init__(self):
-        validate_field_config(self)
+        check_fields(self)
+        for lo, hi in (
+            ("radius_min", "radius_max"),
+            ("height_min", "height_max"),
+            ("leaf_height_min", "leaf_height_max"),
+            ("leaf_reach_min", "leaf_reach_max"),
+            ("leaf_width_min", "leaf_width_max"),
+        ):
+            # each may be a range (a growth stage per field): every draw of the one must stay below the other's
+            if _range_of(getattr(self, lo))[1] > _range_of(getattr(self, hi))[0]:
+                refuse(self, lo, f"{getattr(self, lo)} must not exceed {hi} {getattr(self, hi)}")
 
     def ranges(self) -> list[tuple[float, float]]:
         """(lo, hi) per parameter column, in column order."""
@@ -121,64 +150,6 @@ class FieldConfig:
 def _range_of(value) -> tuple[float, float]:
     return (float(value[0]), float(value[1])) if isinstance(value, tuple | list) else (float(value), float(value))
 
-
-def _check_range(name: str, value, positive: bool = False, low: float | None = None, high: float | None = None):
-    pair = value if isinstance(value, tuple | list) else (value, value)
-    if len(pair) != 2:
-        raise ValueError(f"FieldConfig.{name} must be a number or a (min, max) pair, got {value!r}")
-    lo, hi = float(pair[0]), float(pair[1])
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise ValueError(f"FieldConfig.{name} must be finite, got {value!r}")
-    if lo > hi:
-        raise ValueError(f"FieldConfig.{name}: min {lo} > max {hi}")
-    if positive and lo <= 0:
-        raise ValueError(f"FieldConfig.{name} must be > 0, got {value!r}")
-    if low is not None and lo < low:
-        raise ValueError(f"FieldConfig.{name} must be >= {low}, got {value!r}")
-    if high is not None and hi > high:
-        raise ValueError(f"FieldConfig.{name} must be <= {high}, got {value!r}")
-
-
-def validate_field_config(cfg: FieldConfig) -> None:
-    _check_range("amplitude", cfg.amplitude, low=0.0)
-    _check_range("frequency", cfg.frequency, low=0.0)
-    _check_range("row_spacing", cfg.row_spacing, positive=True)
-    _check_range("plant_spacing", cfg.plant_spacing, positive=True)
-    _check_range("jitter", cfg.jitter, low=0.0)
-    _check_range("gap_prob", cfg.gap_prob, low=0.0, high=1.0)
-    _check_range("row_length", cfg.row_length, positive=True)
-    for name in ("radius_min", "radius_max", "height_min", "height_max"):
-        _check_range(name, getattr(cfg, name), positive=True)
-    for name in (
-        "leaf_height_min",
-        "leaf_height_max",
-        "leaf_reach_min",
-        "leaf_reach_max",
-        "leaf_droop_max",
-        "leaf_width_min",
-        "leaf_width_max",
-    ):
-        _check_range(name, getattr(cfg, name), low=0.0)
-    for lo, hi in (
-        ("radius_min", "radius_max"),
-        ("height_min", "height_max"),
-        ("leaf_height_min", "leaf_height_max"),
-        ("leaf_reach_min", "leaf_reach_max"),
-        ("leaf_width_min", "leaf_width_max"),
-    ):
-        # each may be a range (a growth stage per field): every draw of the one must stay below the other's
-        if _range_of(getattr(cfg, lo))[1] > _range_of(getattr(cfg, hi))[0]:
-            raise ValueError(f"FieldConfig: {lo} {getattr(cfg, lo)} > {hi} {getattr(cfg, hi)}")
-    leaves = cfg.leaves_per_plant if isinstance(cfg.leaves_per_plant, tuple | list) else (cfg.leaves_per_plant,)
-    if not 1 <= len(leaves) <= 2 or any(int(v) != v or v < 0 for v in leaves) or leaves[0] > leaves[-1]:
-        raise ValueError(
-            f"FieldConfig.leaves_per_plant must be a whole number >= 0 or a (min, max) pair of them, "
-            f"got {cfg.leaves_per_plant!r}"
-        )
-    if cfg.max_curvature is not None and not (isinstance(cfg.max_curvature, int | float) and cfg.max_curvature > 0):
-        raise ValueError(f"FieldConfig.max_curvature must be a number > 0 or None, got {cfg.max_curvature!r}")
-    if int(cfg.rows_per_side) != cfg.rows_per_side or cfg.rows_per_side < 1:
-        raise ValueError(f"FieldConfig.rows_per_side must be a whole number >= 1, got {cfg.rows_per_side!r}")
 
 
 def sample_params(cfgs: list[FieldConfig], env_ids: torch.Tensor, generator: torch.Generator) -> torch.Tensor:

@@ -22,6 +22,7 @@ import numpy as np
 import torch
 
 from croprl import field as F
+from croprl.deploy.atomic import atomic_write
 from croprl.evaluation import evaluate_fields
 from croprl.sweep import PAPER_TABLE3
 from croprl.world import WorldConfig
@@ -42,9 +43,11 @@ def _pyplot():
 
 def _save(fig, path) -> Path:
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=DPI)
-    _pyplot().close(fig)
+    try:
+        with atomic_write(path) as handle:  # a report's figure is whole or absent, as its tables
+            fig.savefig(handle, format=path.suffix[1:].lower() or "png", dpi=DPI)
+    finally:
+        _pyplot().close(fig)
     return path
 
 

@@ -19,6 +19,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
+from croprl.config_spec import SEED, check_value
 from croprl.env import CropRowEnv, EnvConfig
 
 EPISODE_KEY = "croprl_episode"  # not "episode": that one is RecordEpisodeStatistics'
@@ -92,6 +93,8 @@ class CropRowVectorEnv(gym.vector.VectorEnv):
         """Reset every environment, or those of `options["reset_mask"]` (the others keep their state and
         observation). `seed` reseeds the whole batch's streams: CropRowEnv draws every environment from one."""
         self._check_open()
+        if seed is not None:
+            check_value("reset: seed", seed, SEED)
         mask = reset_mask_of(options, self.num_envs)  # read, not popped: a wrapper above reads it too
         super().reset(seed=seed)
         if seed is not None:

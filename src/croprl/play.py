@@ -17,11 +17,17 @@ import numpy as np
 
 from croprl import field as F
 from croprl.checkpoint import CheckpointError
+from croprl.config_spec import SEED, check_value, number
+from croprl.deploy.atomic import atomic_write, check_writable
 from croprl.world import WorldConfig, load_world
 
 __all__ = ["play", "CheckpointError"]
 
 VIEW_BEHIND, VIEW_AHEAD, VIEW_SIDE = 1.5, 3.5, 2.0  # m, the top view's window around the robot
+# m: Table 3's row length. Every frame (about 0.25 MB, 18 per m) is held until the GIF is written,
+# so a longer row is gigabytes of memory and minutes of rendering
+MAX_LENGTH = 100.0
+MAX_FPS = 100.0  # a GIF's frame delays are whole hundredths of a second
 DPI = 80
 
 
@@ -218,10 +224,13 @@ def play(
     checkpoint raises `CheckpointError` (a ValueError)."""
     from croprl.controllers.policy import load_policy
 
-    if not (isinstance(length, int | float) and math.isfinite(length) and length > 0):
-        raise ValueError(f"play: row length must be a finite number > 0, got {length!r}")
-    if not (isinstance(fps, int | float) and fps > 0):
-        raise ValueError(f"play: fps must be > 0, got {fps!r}")
+    check_value("play: row length (m)", length, number(above=0.0, at_most=MAX_LENGTH))
+    check_value("play: seed", seed, SEED)
+    check_value("play: fps", fps, number(above=0.0, at_most=MAX_FPS))
+    out = Path(out)
+    if out.suffix.lower() != ".gif":
+        raise ValueError(f"--out {out}: play writes an animated GIF; give a path ending in .gif")
+    check_writable(out, "--out")  # before the episode and its rendering, not after them
     loaded = load_policy(checkpoint)
     world = _world(loaded, world_name, field_overrides)
     print(f"play: {loaded.path}, {world.name} world, {length:g} m row, {'sampled' if sampled else 'mean'} actions")
@@ -232,8 +241,9 @@ def play(
     )
     title = f"{_run_name(Path(loaded.path))}: {field_text} ({world.name} world)"
     frames = _render(episode, world, title, length)
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    frames[0].save(out, save_all=True, append_images=frames[1:], duration=round(1000 / fps), loop=0)
+    with atomic_write(out) as handle:
+        frames[0].save(
+            handle, format="GIF", save_all=True, append_images=frames[1:], duration=round(1000 / fps), loop=0
+        )
     print(f"play: wrote {out} ({len(frames)} frames, {out.stat().st_size / 1e6:.1f} MB)")
     return out

@@ -12,7 +12,8 @@ from __future__ import annotations
 
 import argparse
 import copy
-import math
+
+from croprl import config_spec as spec
 
 PAPER: dict = {
     "preset": "paper",
@@ -139,41 +140,57 @@ def resolve(preset: str, overrides: dict | None = None, world: str | None = None
     return cfg
 
 
-# (dotted key, kind, lowest allowed, whether the lowest itself is allowed): a run's numbers, checked
-# before anything is built, so a typo is one line naming the key, not a traceback after iteration 1
-_WHOLE, _NUMBER = "a whole number", "a number"
+# (dotted key, spec): a run's values, checked before anything is built, so a typo is one line naming
+# the key, not a traceback after iteration 1 (croprl.config_spec: the world's dataclasses use the same)
 _CHECKS = (
-    ("iterations", _WHOLE, 1, True),
-    ("seed", _WHOLE, 0, True),
-    ("num_steps_per_env", _WHOLE, 1, True),
-    ("save_interval", _WHOLE, 1, True),
-    ("checkpoint_seconds", _NUMBER, 0, False),
-    ("snapshot_interval", _WHOLE, 0, True),
-    ("env.num_envs", _WHOLE, 1, True),
-    ("env.history", _WHOLE, 1, True),
-    ("eval.interval", _WHOLE, 1, True),
-    ("eval.trials", _WHOLE, 1, True),
-    ("eval.length", _NUMBER, 0, False),
-    ("final_eval.trials", _WHOLE, 0, True),
-    ("final_eval.length", _NUMBER, 0, False),
-    ("algorithm.learning_rate", _NUMBER, 0, False),
-    ("algorithm.clip_param", _NUMBER, 0, False),
-    ("algorithm.gamma", _NUMBER, 0, False),
-    ("algorithm.lam", _NUMBER, 0, True),
-    ("algorithm.entropy_coef", _NUMBER, 0, True),
-    ("algorithm.value_loss_coef", _NUMBER, 0, True),
-    ("algorithm.num_learning_epochs", _WHOLE, 1, True),
-    ("algorithm.num_mini_batches", _WHOLE, 1, True),
-    ("algorithm.max_grad_norm", _NUMBER, 0, False),
-    ("actor.init_std", _NUMBER, 0, False),
-    ("actor.min_std", _NUMBER, 0, True),
+    # seed * 1000 + rank seeds torch's generators, which take nothing at or beyond 2**64
+    ("seed", spec.whole(at_least=0, below=2**53)),
+    ("iterations", spec.whole(at_least=1)),
+    ("num_steps_per_env", spec.whole(at_least=1)),
+    ("save_interval", spec.whole(at_least=1)),
+    ("checkpoint_seconds", spec.number(above=0)),
+    ("snapshot_interval", spec.whole(at_least=0)),
+    ("env.num_envs", spec.whole(at_least=1)),
+    ("env.history", spec.whole(at_least=1)),
+    ("env.observation", spec.choice("row_map", "points")),
+    ("env.last_command", spec.flag()),
+    ("eval.interval", spec.whole(at_least=1)),
+    ("eval.trials", spec.whole(at_least=1)),
+    ("eval.length", spec.number(above=0)),
+    ("final_eval.trials", spec.whole(at_least=0)),
+    ("final_eval.length", spec.number(above=0)),
+    ("algorithm.learning_rate", spec.number(above=0)),
+    ("algorithm.clip_param", spec.number(above=0)),
+    ("algorithm.gamma", spec.number(above=0, at_most=1)),
+    ("algorithm.lam", spec.number(at_least=0, at_most=1)),
+    ("algorithm.schedule", spec.choice("adaptive", "fixed")),
+    ("algorithm.desired_kl", spec.number(above=0)),
+    ("algorithm.entropy_coef", spec.number(at_least=0)),
+    ("algorithm.value_loss_coef", spec.number(at_least=0)),
+    ("algorithm.num_learning_epochs", spec.whole(at_least=1)),
+    ("algorithm.num_mini_batches", spec.whole(at_least=1)),
+    ("algorithm.max_grad_norm", spec.number(above=0)),
+    ("algorithm.use_clipped_value_loss", spec.flag()),
+    ("algorithm.use_mixed_precision", spec.flag()),
+    ("actor.hidden_dims", spec.sequence(spec.whole(at_least=1, at_most=2**16), 1, 16)),
+    ("actor.init_std", spec.number(above=0)),
+    ("actor.min_std", spec.number(at_least=0)),
+    ("critic.hidden_dims", spec.sequence(spec.whole(at_least=1, at_most=2**16), 1, 16)),
+    ("critic.observation", spec.choice("policy", "privileged")),
 )
+# keys a config saved before they existed lacks: absent, they take the preset's value
+_ADDED_LATER = {"env.last_command": False}
 
 
-def _at(cfg: dict, dotted: str):
+_REQUIRED = object()
+
+
+def _at(cfg: dict, dotted: str, default=_REQUIRED):
     node = cfg
     for key in dotted.split("."):
         if not isinstance(node, dict) or key not in node:
+            if default is not _REQUIRED:
+                return default
             raise ValueError(f"config: {dotted} is missing")
         node = node[key]
     return node
@@ -181,33 +198,11 @@ def _at(cfg: dict, dotted: str):
 
 def validate(cfg: dict) -> None:
     """Refuse a training config that cannot run, naming the key (the world is checked by its dataclasses)."""
-    for dotted, kind, lowest, inclusive in _CHECKS:
-        value = _at(cfg, dotted)
-        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-        if kind == _WHOLE:
-            ok = ok and int(value) == value
-        if not ok or value < lowest or (value == lowest and not inclusive):
-            bound = f">= {lowest}" if inclusive else f"> {lowest}"
-            raise ValueError(f"config: {dotted} must be {kind} {bound}, got {value!r}")
-    if not 0 < cfg["algorithm"]["gamma"] <= 1 or not 0 <= cfg["algorithm"]["lam"] <= 1:
-        raise ValueError("config: algorithm.gamma must be in (0, 1] and algorithm.lam in [0, 1]")
-    schedule = cfg["algorithm"].get("schedule")
-    if schedule not in ("adaptive", "fixed"):
-        raise ValueError(f"config: algorithm.schedule must be adaptive or fixed, got {schedule!r}")
-    for part in ("actor", "critic"):
-        dims = cfg[part]["hidden_dims"]
-        if not (isinstance(dims, list) and dims and all(isinstance(d, int) and d >= 1 for d in dims)):
-            raise ValueError(f"config: {part}.hidden_dims must be a list of whole numbers >= 1, got {dims!r}")
+    for dotted, value_spec in _CHECKS:
+        spec.check_value(f"config: {dotted}", _at(cfg, dotted, _ADDED_LATER.get(dotted, _REQUIRED)), value_spec)
     threads = cfg["torch_threads"]
     if threads != "auto" and not (isinstance(threads, int) and not isinstance(threads, bool) and threads >= 1):
         raise ValueError(f"config: torch_threads must be auto or a whole number >= 1, got {threads!r}")
-    critic = cfg["critic"]["observation"]
-    if critic not in ("policy", "privileged"):
-        raise ValueError(f"config: critic.observation must be policy or privileged, got {critic!r}")
-    if not isinstance(cfg["env"].get("last_command", False), bool):
-        raise ValueError(f"config: env.last_command must be true or false, got {cfg['env']['last_command']!r}")
-    if cfg["env"]["observation"] not in ("row_map", "points"):
-        raise ValueError(f"config: env.observation must be row_map or points, got {cfg['env']['observation']!r}")
     curriculum = cfg.get("curriculum")
     if curriculum is not None:
         if not isinstance(curriculum, dict) or not {"start", "widen_until"} <= set(curriculum) <= {

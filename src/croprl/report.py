@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from croprl import sweep as S
+from croprl.deploy.atomic import check_writable, write_text
 
 SETTINGS = {"baseline": "baseline (tau = 3, row maps)", "no-history": "no history (tau = 1)",
             "no-downsampling": "no downsampling (raw points)"}  # report/logs/<setting>: the `paper` preset's runs
@@ -29,7 +30,7 @@ def build(args) -> Path:
     from croprl.world import make_world
 
     out = Path(args.out)
-    (out / "figures").mkdir(parents=True, exist_ok=True)
+    check_writable(out / "REPORT.md", "--out")  # before the sweeps, not after their minutes
     policy = load_policy(args.policy)
     robust = load_policy(args.robust_policy) if args.robust_policy and Path(args.robust_policy).exists() else None
     curves = _training_logs(Path(args.logs))  # checked before the long sweeps, not after
@@ -70,7 +71,7 @@ def build(args) -> Path:
     figures = _figures(args, policy, worlds, tables, curves, out)
     figures.update(_robust_figures(args, out))
     page = _page(args, policy, tables, timings, figures, time.time() - started, robust)
-    (out / "REPORT.md").write_text(page)
+    write_text(out / "REPORT.md", page)
     print(f"wrote {out / 'REPORT.md'} in {time.time() - started:.0f} s")
     return out / "REPORT.md"
 

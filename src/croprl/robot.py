@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 import torch
 
 from croprl import field as F
+from croprl.config_spec import check_fields, number, setting, whole
 from croprl.ranges import Range, as_pair
 
 # The numbers that differ between real robots and days: any may be a (min, max) range, drawn per
@@ -27,35 +28,27 @@ SPEED, OMEGA_MAX, LAG, YAW_GAIN, SLIP = range(len(PER_ENV))
 NUM_ROBOT_PARAMS = len(PER_ENV)
 
 
+MAX_SUBSTEPS = 1000  # a step's cost grows with them: more is a typo, not a finer integration
+
+
 @dataclass(frozen=True)
 class RobotConfig:
-    length: float = 0.54  # m, footprint along x
-    width: float = 0.32  # m, footprint along y
-    body_height: float = 0.35  # m, leaves below this can touch the body (with leaves_collide)
-    speed: Range = 0.563  # m/s, constant forward speed (the paper's 100 m row in 177.49 s)
-    omega_max: Range = 1.2  # rad/s, |omega_cmd| limit; omega_cmd = clip(a, -1, 1) * omega_max
-    lag: Range = 0.15  # s, time constant of the low-level yaw-rate loop (0: none)
-    yaw_gain: Range = 0.9  # actual yaw rate / lagged command (skid-steer turns less than asked)
-    slip: Range = 0.05  # s, sideways slip velocity = slip * v * omega, outward of the turn
-    control_dt: float = 0.1  # s, one control step = one LiDAR revolution (10 Hz)
-    substeps: int = 5  # integration substeps per control step (>= 5)
+    length: float = setting(0.54, number(above=0.0))  # m, footprint along x
+    width: float = setting(0.32, number(above=0.0))  # m, footprint along y
+    body_height: float = setting(0.35, number(above=0.0))  # m, leaves below this can touch the body (leaves_collide)
+    # m/s, constant forward speed (the paper's 100 m row in 177.49 s)
+    speed: Range = setting(0.563, number(above=0.0, pair=True))
+    # rad/s, |omega_cmd| limit; omega_cmd = clip(a, -1, 1) * omega_max
+    omega_max: Range = setting(1.2, number(above=0.0, pair=True))
+    lag: Range = setting(0.15, number(at_least=0.0, pair=True))  # s, time constant of the yaw-rate loop (0: none)
+    # actual yaw rate / lagged command (skid-steer turns less than asked)
+    yaw_gain: Range = setting(0.9, number(at_least=0.0, pair=True))
+    slip: Range = setting(0.05, number(at_least=0.0, pair=True))  # s, sideways slip velocity = slip * v * omega
+    control_dt: float = setting(0.1, number(above=0.0))  # s, one control step = one LiDAR revolution (10 Hz)
+    substeps: int = setting(5, whole(at_least=5, at_most=MAX_SUBSTEPS))  # integration substeps per control step
 
     def __post_init__(self):
-        for name in ("length", "width", "body_height", "control_dt"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-                raise ValueError(f"RobotConfig.{name} must be a finite number > 0, got {value!r}")
-        for name in PER_ENV:
-            pair, value = as_pair(getattr(self, name)), getattr(self, name)
-            positive = name in ("speed", "omega_max")
-            if pair is None or not all(math.isfinite(v) for v in pair):
-                raise ValueError(f"RobotConfig.{name} must be a finite number or a (min, max) pair, got {value!r}")
-            if pair[0] > pair[1]:
-                raise ValueError(f"RobotConfig.{name}: min {pair[0]} > max {pair[1]}")
-            if pair[0] < 0 or (positive and pair[0] == 0):
-                raise ValueError(f"RobotConfig.{name} must be {'> 0' if positive else '>= 0'}, got {value!r}")
-        if int(self.substeps) != self.substeps or self.substeps < 5:
-            raise ValueError(f"RobotConfig.substeps must be a whole number >= 5, got {self.substeps!r}")
+        check_fields(self)
 
     @property
     def half_diagonal(self) -> float:

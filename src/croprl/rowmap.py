@@ -21,50 +21,56 @@ compiles the scalar functions into its kernels itself (`croprl.lidar.kernels`).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from croprl.config_spec import check_fields, number, refuse, setting
+
+# A row map's voxels: every scan allocates one occupancy flag per voxel (the paper's map has 3600),
+# and a caster keeps a cell's levels as the bits of one 64-bit word
+MAX_VOXELS = 2**20
+MAX_LEVELS = 63
+
 
 @dataclass(frozen=True)
 class RowMapConfig:
-    voxel_size: float = 0.1  # m, delta (cubic voxels)
-    x_min: float = 0.0  # m, x0: the ROI starts at the sensor and looks 3 m ahead
-    y_min: float = -1.5  # m, y0: 1.5 m to each side
-    x_length: float = 3.0  # m, ROI extent forward (a whole number of voxels)
-    y_length: float = 3.0  # m, ROI extent sideways (a whole number of voxels)
-    z_min: float = -0.2  # m, height band relative to the sensor
-    z_max: float = 0.2  # m
+    voxel_size: float = setting(0.1, number(above=0.0))  # m, delta (cubic voxels)
+    x_min: float = setting(0.0, number())  # m, x0: the ROI starts at the sensor and looks 3 m ahead
+    y_min: float = setting(-1.5, number())  # m, y0: 1.5 m to each side
+    x_length: float = setting(3.0, number(above=0.0))  # m, ROI extent forward (a whole number of voxels)
+    y_length: float = setting(3.0, number(above=0.0))  # m, ROI extent sideways (a whole number of voxels)
+    z_min: float = setting(-0.2, number())  # m, height band relative to the sensor
+    z_max: float = setting(0.2, number())  # m
     # m; None: the paper's fixed cells. A row spacing: the map in units of the field's (module docstring)
-    spacing_reference: float | None = None
+    spacing_reference: float | None = setting(None, number(above=0.0, optional=True))
 
     def __post_init__(self):
-        for name in ("voxel_size", "x_min", "y_min", "x_length", "y_length", "z_min", "z_max"):
-            value = getattr(self, name)
-            if not isinstance(value, int | float) or not math.isfinite(value):
-                raise ValueError(f"RowMapConfig.{name} must be a finite number, got {value!r}")
-        if self.voxel_size <= 0:
-            raise ValueError(f"RowMapConfig.voxel_size must be > 0, got {self.voxel_size}")
-        reference = self.spacing_reference
-        if reference is not None and not (
-            isinstance(reference, int | float) and not isinstance(reference, bool) and math.isfinite(reference)
-            and reference > 0
-        ):
-            raise ValueError(
-                f"RowMapConfig.spacing_reference must be None or a row spacing > 0 in m, got {reference!r}"
+        check_fields(self)
+        delta = self.voxel_size
+        # in floats: a voxel too small for the region overflows any int, and is what this refuses
+        grid = (self.x_length / delta, self.y_length / delta, (self.z_max - self.z_min) / delta)
+        voxels = grid[0] * grid[1] * grid[2]
+        if self.z_max > self.z_min and not voxels <= MAX_VOXELS:
+            smallest = (self.x_length * self.y_length * (self.z_max - self.z_min) / MAX_VOXELS) ** (1 / 3)
+            refuse(
+                self,
+                "voxel_size",
+                f"{delta:g} m makes a {grid[0]:.0f} x {grid[1]:.0f} x {grid[2]:.0f} grid, {voxels:.3g} voxels "
+                f"({voxels / 1e9:.3g} GB of occupancy per scan); at most {MAX_VOXELS} voxels: for this region "
+                f"voxel_size >= {smallest:.3g} m",
             )
-        for name, extent in (
-            ("x_length", self.x_length),
-            ("y_length", self.y_length),
-            ("z_max - z_min", self.z_max - self.z_min),
+        for name, what, extent in (
+            ("x_length", "", self.x_length),
+            ("y_length", "", self.y_length),
+            ("z_max", "- z_min ", self.z_max - self.z_min),
         ):
-            cells = extent / self.voxel_size
+            cells = extent / delta
             if extent <= 0 or abs(cells - round(cells)) > 1e-6:
-                raise ValueError(
-                    f"RowMapConfig.{name} = {extent:g} m is not a whole number (> 0) of "
-                    f"voxel_size = {self.voxel_size:g} m cells"
-                )
+                problem = f"= {extent:g} m is not a whole number (> 0) of voxel_size = {delta:g} m cells"
+                refuse(self, name, what + problem)
+        if self.levels > MAX_LEVELS:
+            refuse(self, "z_max", f"- z_min holds {self.levels} levels of voxel_size; at most {MAX_LEVELS}")
 
     @property
     def cells_x(self) -> int:

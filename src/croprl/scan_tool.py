@@ -15,6 +15,8 @@ import numpy as np
 import torch
 
 from croprl import field as F
+from croprl.config_spec import SEED, check_value, number
+from croprl.deploy.atomic import atomic_write
 from croprl.lidar import Lidar
 from croprl.world import make_world
 
@@ -29,11 +31,17 @@ def take_scan(
     **field_params,
 ) -> dict:
     """Scan the field (parameters at SPEC.md's defaults unless given) from a world-frame robot pose."""
-    for name, value in (("x", x), ("y", y), ("yaw", yaw)):
-        if not math.isfinite(value):
-            raise ValueError(f"scan pose {name} must be finite, got {value}")
+    check_value("scan: seed", seed, SEED)
     world = make_world(world_name, seed=seed, **field_params)
     lidar_cfg = world.lidar.nominal()  # one scan: one sensor
+    # a pose beyond the sensor's reach of every plant sees nothing, and far enough out its float
+    # coordinates cannot place a plant: both are a typo, refused with the bounds
+    reach, length = lidar_cfg.max_range, world.field.max_value("row_length")
+    side = world.field.rows_per_side * world.field.max_value("row_spacing") + world.field.max_value("amplitude")
+    where = f"(the rows run over x 0..{length:g} m and |y| <= {side:g} m, the LiDAR reaches {reach:g} m)"
+    check_value(f"scan pose x {where}", x, number(at_least=-reach, at_most=length + reach))
+    check_value(f"scan pose y {where}", y, number(at_least=-side - reach, at_most=side + reach))
+    check_value("scan pose yaw", yaw, number())
     if noise_free:
         lidar_cfg = replace(lidar_cfg, range_noise_std=0.0, dropout_prob=0.0)
     params = F.sample_params([world.field], torch.arange(1), torch.Generator().manual_seed(seed))
@@ -115,5 +123,21 @@ def draw_scan(scan: dict, path: Path) -> None:
     fig.colorbar(image, ax=right, label="occupancy o[i, j]")
     right.set(title="row map (i: x forward, j: y left)", xlabel="x (m)", ylabel="y (m)", aspect="equal")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    path = Path(path)
+    try:
+        with atomic_write(path) as handle:
+            fig.savefig(handle, format=path.suffix[1:].lower(), dpi=110)
+    finally:
+        plt.close(fig)
+
+
+def check_image_path(path: str | Path, what: str = "--png") -> Path:
+    """`path` if matplotlib can write an image in the format its suffix names (before the scan is cast)."""
+    from matplotlib.figure import Figure
+
+    path = Path(path)
+    formats = Figure().canvas.get_supported_filetypes()
+    if path.suffix[1:].lower() not in formats:
+        raise ValueError(f"{what} {path}: no image format for {path.suffix or 'no suffix'!r}; "
+                         f"use one of {', '.join('.' + f for f in sorted(formats))}")
+    return path

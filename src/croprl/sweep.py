@@ -9,19 +9,22 @@ Every trial of every field runs in one batched rollout (`evaluate_fields`), by S
 each trial its own field seed and start, drawn from `--seed`, so every controller meets the same
 fields and starts. Results: `sweep.csv` (one row per field and action mode, every figure with its
 mean, std and 95 % CI, and the paper's values beside them), `sweep.md` (the same as Markdown tables)
-and `sweep.yaml` (the full configuration of the run, for reproducing it).
+and `sweep.yaml` (the full configuration of the run, for reproducing it), the three rewritten together
+after each action mode, so a later mode that fails keeps the finished ones (`complete: false`).
 """
 
 from __future__ import annotations
 
 import csv
 import time
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 import yaml
 
 from croprl import field as F
+from croprl.deploy.atomic import AtomicFiles, check_writable
 
 # Table 3 of the paper (IsaacSim): (f rad/m, A m) -> (mean distance m, std, mean time s, std)
 PAPER_TABLE3 = {
@@ -118,9 +121,11 @@ def run_sweep(
     observation: str = "row_map",
     engine: str = "batched",
     device: str = "cpu",
+    finished: Callable[[dict], None] | None = None,
 ) -> dict:
     """{action mode: {field: evaluate_fields result}} plus timing, for each controller in `controllers`
-    ({mode label: controller}); every mode meets the same fields and starts."""
+    ({mode label: controller}); every mode meets the same fields and starts. `finished`, if given, is
+    called with the sweep so far each time a mode's rollout ends (to save it before the next starts)."""
     if engine == "batched":
         from croprl.evaluation import evaluate_fields
     elif engine == "mujoco":
@@ -144,6 +149,8 @@ def run_sweep(
         seconds[mode] = time.time() - start
         # every trial has ended (most before the time cap): the line says so
         print(f"  {mode}: 100 % done, every trial ended, {seconds[mode]:5.0f} s", flush=True)
+        if finished is not None:
+            finished({"results": results, "seconds": seconds})
     return {"results": results, "seconds": seconds}
 
 
@@ -192,14 +199,14 @@ def markdown(table: list[dict], title: str) -> str:
 
 
 def write(table: list[dict], config: dict, out_dir: Path, title: str) -> dict[str, Path]:
-    out_dir.mkdir(parents=True, exist_ok=True)
+    """sweep.csv, sweep.md and sweep.yaml in `out_dir`, the three replaced together or not at all."""
     paths = {"csv": out_dir / "sweep.csv", "md": out_dir / "sweep.md", "yaml": out_dir / "sweep.yaml"}
-    with paths["csv"].open("w", newline="") as handle:
-        writer = csv.DictWriter(handle, fieldnames=list(table[0]))
+    with AtomicFiles() as files:
+        writer = csv.DictWriter(files.open(paths["csv"], "w", newline=""), fieldnames=list(table[0]))
         writer.writeheader()
         writer.writerows(table)
-    paths["md"].write_text(markdown(table, title))
-    paths["yaml"].write_text(yaml.safe_dump(config, sort_keys=False))
+        files.open(paths["md"], "w").write(markdown(table, title))
+        files.open(paths["yaml"], "w").write(yaml.safe_dump(config, sort_keys=False))
     return paths
 
 
@@ -236,23 +243,32 @@ def evaluate_from_args(args) -> dict:
         controllers = {"deterministic": make_controller(args.controller, world)}
         history, observation, name, label = 3, "row_map", f"controller {args.controller}", args.controller
     fields = parse_fields(args.fields, world.field)
+    out_dir = Path(args.out or f"eval/{label}-{world.name}-{args.engine}")
+    check_writable(out_dir / "sweep.csv", "--out")  # before the sweep, not after its minutes
     print(
         f"croprl eval: {name}, {world.name} world, {args.engine} engine, {len(fields)} fields x {args.trials} "
         f"trials x {args.length:g} m, actions: {', '.join(controllers)}",
         flush=True,
     )
-    sweep = run_sweep(
-        controllers, world, fields, args.trials, args.length, args.seed, history, observation, args.engine, args.device
-    )
     meta = {"controller": name, "world": world.name, "engine": args.engine, "trials": args.trials,
             "length": args.length, "seed": args.seed}
-    table = rows(sweep, fields, meta)
-    config = {**meta, "fields": {k: _field_dict(v) for k, v in fields.items()}, "seconds": sweep["seconds"],
-              "world_config": world.to_dict()}
-    out_dir = Path(args.out or f"eval/{label}-{world.name}-{args.engine}")
     title = f"{name}: {world.name} world, {args.engine} engine, {args.trials} trials x {args.length:g} m"
     title += f", seed {args.seed}"
-    paths = write(table, config, out_dir, title)
+    saved = {}
+
+    def save(sweep: dict) -> None:
+        # after each action mode: a later mode that fails (or a disk that fills) keeps the finished ones
+        done = list(sweep["results"])
+        config = {**meta, "fields": {k: _field_dict(v) for k, v in fields.items()}, "seconds": sweep["seconds"],
+                  "actions": done, "complete": done == list(controllers), "world_config": world.to_dict()}
+        saved["table"] = rows(sweep, fields, meta)
+        saved["paths"] = write(saved["table"], config, out_dir, title)
+
+    sweep = run_sweep(
+        controllers, world, fields, args.trials, args.length, args.seed, history, observation, args.engine, args.device,
+        finished=save,
+    )
+    table, paths = saved["table"], saved["paths"]
     print(markdown(table, title))
     total = sum(sweep["seconds"].values())
     print(f"sweep took {total:.0f} s ({', '.join(f'{m} {s:.0f} s' for m, s in sweep['seconds'].items())}); "

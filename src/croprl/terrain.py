@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import torch
 
 from croprl import field as F
+from croprl.config_spec import check_fields, number, refuse, setting, whole
 from croprl.hashing import torch_combine, torch_uniform
 from croprl.ranges import Range, as_pair
 
@@ -37,28 +38,25 @@ TERRAIN_STREAM = 0x7E22A1  # keys the terrain's draws apart from the plants'
 DIRECTION_SPREAD = math.radians(30.0)  # rad, waves run within this of the row axis
 
 
+MAX_RMS_DEG = 15.0  # deg RMS: beyond it a slope, not a row
+MAX_WAVES = 64
+
+
 @dataclass(frozen=True)
 class TerrainConfig:
-    roll_deg: Range = 0.0  # deg, RMS body roll over a field (0: level ground); a (min, max): drawn per field
-    pitch_deg: Range = 0.0  # deg, RMS body pitch
-    wavelength_min: float = 1.5  # m, shortest undulation the body follows (its 0.54 m footprint smooths shorter ones)
-    wavelength_max: float = 8.0  # m, longest
-    waves: int = 4  # plane waves per angle
+    # deg, RMS body roll over a field (0: level ground); a (min, max): drawn per field
+    roll_deg: Range = setting(0.0, number(at_least=0.0, at_most=MAX_RMS_DEG, pair=True))
+    pitch_deg: Range = setting(0.0, number(at_least=0.0, at_most=MAX_RMS_DEG, pair=True))  # deg, RMS body pitch
+    # m, shortest undulation the body follows (its 0.54 m footprint smooths shorter ones)
+    wavelength_min: float = setting(1.5, number(above=0.0))
+    wavelength_max: float = setting(8.0, number(above=0.0))  # m, longest
+    waves: int = setting(4, whole(at_least=1, at_most=MAX_WAVES))  # plane waves per angle
 
     def __post_init__(self):
-        for name in ("roll_deg", "pitch_deg"):
-            value, pair = getattr(self, name), as_pair(getattr(self, name))
-            if pair is None or not all(math.isfinite(v) for v in pair) or pair[0] < 0 or pair[0] > pair[1]:
-                raise ValueError(f"TerrainConfig.{name} must be a number >= 0 or a (min, max) pair, got {value!r}")
-            if pair[1] > 15.0:
-                raise ValueError(f"TerrainConfig.{name} must be at most 15 deg RMS (a slope, not a row), got {value!r}")
-        if not (0 < self.wavelength_min <= self.wavelength_max and math.isfinite(self.wavelength_max)):
-            raise ValueError(
-                f"TerrainConfig wavelengths must satisfy 0 < wavelength_min <= wavelength_max, got "
-                f"{self.wavelength_min!r}, {self.wavelength_max!r}"
-            )
-        if int(self.waves) != self.waves or self.waves < 1:
-            raise ValueError(f"TerrainConfig.waves must be a whole number >= 1, got {self.waves!r}")
+        check_fields(self)
+        if self.wavelength_min > self.wavelength_max:
+            longest = self.wavelength_max
+            refuse(self, "wavelength_min", f"{self.wavelength_min!r} must not exceed wavelength_max {longest!r}")
 
     @property
     def flat(self) -> bool:

@@ -28,9 +28,11 @@ from croprl import presets
 from croprl._threads import choose_torch_threads
 from croprl.checkpoint import CheckpointError, load_checkpoint
 from croprl.controllers.policy import PolicyController
+from croprl.deploy.atomic import write_text
 from croprl.evaluation import evaluate
 from croprl.run_config import observation_size, upgrade_config, world_of
 from croprl.runner import CropRowRunner
+from croprl.yaml_io import load_yaml
 
 # ----------------------------------------------------------------------------------------------
 # Command line
@@ -54,7 +56,7 @@ def config_from_args(args) -> dict:
         if "=" not in item:
             raise ValueError(f"--set expects KEY=VALUE, got {item!r}")
         key, text = item.split("=", 1)
-        overrides[key] = yaml.safe_load(text)
+        overrides[key] = load_yaml(text, f"--set {key}")
     return presets.resolve(args.preset, overrides, world=args.world)
 
 
@@ -78,7 +80,7 @@ def run(args) -> Path | None:
         raise ValueError(f"--device {cfg['device']}: this PyTorch build sees no CUDA device (use --device cpu)")
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
-        (run_dir / "config.yaml").write_text(yaml.safe_dump(cfg, sort_keys=False))
+        write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))  # whole or the old one kept
         threads = f"PyTorch threads {cfg['torch_threads']}" + ("" if resume_from else f" ({threads_why})")
         print(
             f"croprl train: preset {cfg['preset']}, {cfg['world']['name']} world, {cfg['env']['num_envs']} envs "
@@ -109,11 +111,7 @@ def resume_config(run_dir: Path, args, record: bool = True) -> tuple[dict, Path]
     config_path = run_dir / "config.yaml"
     if not config_path.is_file():
         raise ValueError(f"--resume {run_dir}: no config.yaml there (is it a croprl run directory?)")
-    try:
-        saved = yaml.safe_load(config_path.read_text())
-    except yaml.YAMLError as error:
-        first = str(error).splitlines()[0]
-        raise ValueError(f"--resume {run_dir}: config.yaml is not valid YAML ({first})") from None
+    saved = load_yaml(config_path.read_text(), f"--resume {run_dir}: config.yaml")
     if not isinstance(saved, dict):
         raise ValueError(f"--resume {run_dir}: config.yaml holds no config mapping")
     cfg = upgrade_config(saved, str(config_path))
@@ -215,7 +213,7 @@ def record_config_changes(run_dir: Path, checkpoint: Path, iteration: int, chang
             "changes": {key: {"from": old, "to": new} for key, (old, new) in changes.items()},
         }
     )
-    path.write_text(yaml.safe_dump(history, sort_keys=False))
+    write_text(path, yaml.safe_dump(history, sort_keys=False))
 
 
 def final_report(runner: CropRowRunner, run_dir: Path) -> dict:
@@ -251,7 +249,7 @@ def final_report(runner: CropRowRunner, run_dir: Path) -> dict:
                 f"  {name:16s} {mode:13s} {s['success']['mean'] * e['trials']:4.0f}/{e['trials']:<3d} "
                 f"{s['distance']['mean']:7.2f} ± {s['distance']['std']:5.2f} {s['rms_lateral']['mean']:16.3f}"
             )
-    (run_dir / "final_eval.yaml").write_text(yaml.safe_dump(report, sort_keys=False))
+    write_text(run_dir / "final_eval.yaml", yaml.safe_dump(report, sort_keys=False))
     print(f"  (written to {run_dir / 'final_eval.yaml'})")
     return report
 

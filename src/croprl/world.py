@@ -21,25 +21,16 @@ the built-in world its `base:` names (`default` if it names none).
 from __future__ import annotations
 
 import dataclasses
-import math
 import sys
 from dataclasses import asdict, dataclass, replace
-from dataclasses import field as dc_field
 from pathlib import Path
 
+from croprl.config_spec import SettingError, check_fields, choice, flag, number, part, setting, text
 from croprl.field import FieldConfig
 from croprl.lidar import LidarConfig
 from croprl.robot import RobotConfig
 from croprl.rowmap import RowMapConfig
 from croprl.terrain import TerrainConfig
-
-
-def _check(owner: str, name: str, value, minimum: float = 0.0, strict: bool = False) -> None:
-    ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
-    if not ok or value < minimum or (strict and value == minimum):
-        bound = f"> {minimum:g}" if strict else f">= {minimum:g}"
-        raise ValueError(f"{owner}.{name} must be a finite number {bound}, got {value!r}")
-
 
 PROGRESS_KINDS = ("x", "row")
 
@@ -58,55 +49,57 @@ class RewardConfig:
     off the stalks, not to stay near the centre line, and on tight curves the slack it leaves is the
     margin the next bend needs. Training reads the offset from the true pose; the policy never does."""
 
-    task_weight: float = 5.0  # per m of progress
-    progress: str = "x"  # "x": along world x (SPEC.md), "row": along the row's tangent at the robot
-    smoothness_sigma: float = 0.5  # (rad/s)^2, r_pen = clip(1 - (omega_k - omega_{k-1})^2 / sigma, 0, 1)
-    collision_penalty: float = 1.0  # on the step that collides
-    centre_weight: float = 0.0  # per step at an offset of half the row spacing (a stalk row)
+    task_weight: float = setting(5.0, number(at_least=0.0))  # per m of progress
+    # "x": along world x (SPEC.md), "row": along the row's tangent at the robot
+    progress: str = setting("x", choice(*PROGRESS_KINDS))
+    # (rad/s)^2, r_pen = clip(1 - (omega_k - omega_{k-1})^2 / sigma, 0, 1)
+    smoothness_sigma: float = setting(0.5, number(above=0.0))
+    collision_penalty: float = setting(1.0, number(at_least=0.0))  # on the step that collides
+    # per step at an offset of half the row spacing (a stalk row)
+    centre_weight: float = setting(0.0, number(at_least=0.0))
     # per step, times (|a| - 1)^2 where the action passes the clip: omega = clip(a) * omega_max makes
     # an action beyond it cost nothing, and a policy saturating there keeps its std (docs/training.md)
-    action_bound_weight: float = 0.0
+    action_bound_weight: float = setting(0.0, number(at_least=0.0))
 
     def __post_init__(self):
-        _check("RewardConfig", "task_weight", self.task_weight)
-        _check("RewardConfig", "smoothness_sigma", self.smoothness_sigma, strict=True)
-        _check("RewardConfig", "collision_penalty", self.collision_penalty)
-        _check("RewardConfig", "centre_weight", self.centre_weight)
-        _check("RewardConfig", "action_bound_weight", self.action_bound_weight)
-        if self.progress not in PROGRESS_KINDS:
-            raise ValueError(f"RewardConfig.progress must be one of {', '.join(PROGRESS_KINDS)}, got {self.progress!r}")
+        check_fields(self)
 
 
 @dataclass(frozen=True)
 class EpisodeConfig:
     """SPEC.md "Episodes": where robots start and when an episode ends, in training and evaluation."""
 
-    time_limit: float = 20.0  # s, training time-out (a truncation)
-    start_margin: float = 1.0  # m, training starts this far inside the row's ends
-    train_lateral: float = 0.10  # m, training start offset ~ U(-a, a) from the corridor centre
-    train_heading_deg: float = 10.0  # deg, training start heading ~ U(-h, h) from the row tangent
-    eval_lateral: float = 0.05  # m, the same in evaluation (every trial starts at x = 0)
-    eval_heading_deg: float = 5.0  # deg
-    eval_time_factor: float = 2.0  # evaluation cap: this times the nominal time row_length / speed
+    time_limit: float = setting(20.0, number(above=0.0))  # s, training time-out (a truncation)
+    start_margin: float = setting(1.0, number(at_least=0.0))  # m, training starts this far inside the row's ends
+    # m, training start offset ~ U(-a, a) from the corridor centre
+    train_lateral: float = setting(0.10, number(at_least=0.0))
+    # deg, training start heading ~ U(-h, h) from the row tangent
+    train_heading_deg: float = setting(10.0, number(at_least=0.0))
+    # m, the same in evaluation (every trial starts at x = 0)
+    eval_lateral: float = setting(0.05, number(at_least=0.0))
+    eval_heading_deg: float = setting(5.0, number(at_least=0.0))  # deg
+    # evaluation cap: this times the nominal time row_length / speed
+    eval_time_factor: float = setting(2.0, number(above=0.0))
 
     def __post_init__(self):
-        _check("EpisodeConfig", "time_limit", self.time_limit, strict=True)
-        _check("EpisodeConfig", "eval_time_factor", self.eval_time_factor, strict=True)
-        for name in ("start_margin", "train_lateral", "train_heading_deg", "eval_lateral", "eval_heading_deg"):
-            _check("EpisodeConfig", name, getattr(self, name))
+        check_fields(self)
 
 
 @dataclass
 class WorldConfig:
-    name: str = "default"
-    field: FieldConfig = dc_field(default_factory=FieldConfig)
-    robot: RobotConfig = dc_field(default_factory=RobotConfig)
-    lidar: LidarConfig = dc_field(default_factory=LidarConfig)
-    row_map: RowMapConfig = dc_field(default_factory=RowMapConfig)
-    reward: RewardConfig = dc_field(default_factory=RewardConfig)
-    episode: EpisodeConfig = dc_field(default_factory=EpisodeConfig)
-    terrain: TerrainConfig = dc_field(default_factory=TerrainConfig)  # level ground unless set
-    leaves_collide: bool = False  # leaves are soft unless set (the paper's plants were rigid meshes)
+    name: str = setting("default", text())
+    field: FieldConfig = setting(spec=part(FieldConfig), factory=FieldConfig)
+    robot: RobotConfig = setting(spec=part(RobotConfig), factory=RobotConfig)
+    lidar: LidarConfig = setting(spec=part(LidarConfig), factory=LidarConfig)
+    row_map: RowMapConfig = setting(spec=part(RowMapConfig), factory=RowMapConfig)
+    reward: RewardConfig = setting(spec=part(RewardConfig), factory=RewardConfig)
+    episode: EpisodeConfig = setting(spec=part(EpisodeConfig), factory=EpisodeConfig)
+    terrain: TerrainConfig = setting(spec=part(TerrainConfig), factory=TerrainConfig)  # level ground unless set
+    # leaves are soft unless set (the paper's plants were rigid meshes)
+    leaves_collide: bool = setting(False, flag())
+
+    def __post_init__(self):
+        check_fields(self)
 
     def to_dict(self) -> dict:
         """The whole tree as plain YAML-able values (tuples become lists)."""
@@ -200,12 +193,13 @@ def load_world(name_or_path: str | Path) -> WorldConfig:
         raise ValueError(f"unknown world {text!r}; choose one of {', '.join(WORLDS)}, or give a .yaml world file")
     if not path.is_file():
         raise ValueError(f"world file {path} does not exist")
-    import yaml
+    from croprl.yaml_io import load_yaml
 
     try:
-        tree = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise ValueError(f"world file {path} is not valid YAML ({str(error).splitlines()[0]})") from None
+        content = path.read_text()
+    except UnicodeDecodeError:
+        raise ValueError(f"world file {path} is not UTF-8 text") from None
+    tree = load_yaml(content, f"world file {path}")
     tree = {} if tree is None else tree
     if isinstance(tree, dict):
         tree.setdefault("name", path.stem)
@@ -246,6 +240,8 @@ def _build(default, tree: dict, path: str):
             values[name] = _frozen(tree[name])
     try:
         return type(default)(**values)
+    except SettingError as error:  # the dotted key first: what a world file or --set names
+        raise ValueError(f"{path}.{error.name}: {error}") from None
     except (TypeError, ValueError) as error:
         raise ValueError(f"{path}: {error}") from None
 

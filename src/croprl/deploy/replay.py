@@ -18,6 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
+from croprl.deploy.atomic import AtomicFiles, atomic_write, check_writable
 from croprl.deploy.follower import Command, RowFollower
 from croprl.deploy.reasons import UNDECODABLE, code_of
 from croprl.deploy.recordings import read_scans
@@ -46,7 +47,7 @@ def replay(
 
 
 def write_csv(steps: list[ReplayStep], path: Path) -> None:
-    with open(path, "w", newline="") as handle:
+    with atomic_write(path, "w", newline="") as handle:
         out = csv.writer(handle)
         out.writerow(["scan", "stamp_s", "v_mps", "omega_radps", "stop_code", "stop_reason"])
         for s in steps:
@@ -91,18 +92,21 @@ def write_gif(steps: list[ReplayStep], follower: RowFollower, path: Path, max_fr
         title.set_text(f"scan {s.index} at {s.stamp:.2f} s: {status}")
         return image, marker, title
 
-    FuncAnimation(fig, draw, frames=frames, blit=False).save(path, writer=PillowWriter(fps=fps))
-    plt.close(fig)
+    try:
+        with AtomicFiles() as files:  # matplotlib's writer wants a path: a temporary one, renamed when whole
+            FuncAnimation(fig, draw, frames=frames, blit=False).save(files.path(path), writer=PillowWriter(fps=fps))
+    finally:
+        plt.close(fig)
 
 
 def run(args) -> int:
     follower = RowFollower(args.policy, row_spacing=args.row_spacing)
+    recording = Path(args.recording)
+    out = Path(args.out) if args.out else recording.parent / f"{recording.with_suffix('').name}-replay"
+    check_writable(out.parent / f"{out.name}.csv", "--out")  # before the replay, not after it
     steps = list(replay(args.recording, follower, args.topic, notes=lambda note: print(f"checked {note}")))
     if not steps:
         raise ValueError(f"{args.recording} holds no scans on {args.topic or 'any PointCloud2 topic'}")
-    recording = Path(args.recording)
-    out = Path(args.out) if args.out else recording.parent / f"{recording.with_suffix('').name}-replay"
-    out.parent.mkdir(parents=True, exist_ok=True)
     csv_path, gif_path = out.parent / f"{out.name}.csv", out.parent / f"{out.name}.gif"
     write_csv(steps, csv_path)
     stops = Counter(code_of(s.stop_reason) for s in steps if s.stop_reason is not None)

@@ -3,11 +3,11 @@ give are in `pattern`."""
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, replace
 
 import numpy as np
 
+from croprl.config_spec import check_fields, number, refuse, sequence, setting, whole
 from croprl.ranges import Range, as_pair
 
 # The sensor numbers that differ between robots and days: any may be a (min, max) range, drawn per
@@ -17,56 +17,46 @@ MOUNT_HEIGHT, RANGE_NOISE_STD, DROPOUT_PROB, MOUNT_ROLL_DEG, MOUNT_PITCH_DEG = r
 NUM_SENSOR_PARAMS = len(PER_ENV)
 MOUNT_TILT_MAX_DEG = 30.0  # deg, a mount roll or pitch beyond this is a mistake, not a mount error
 
+# Bounds past any spinning LiDAR: each scan casts columns x rings rays per environment
+MAX_CHANNELS = 128
+MAX_COLUMNS = 36_000  # 0.01 deg
+MAX_RANGE = 1000.0  # m
+_TILT = number(above=-MOUNT_TILT_MAX_DEG, below=MOUNT_TILT_MAX_DEG, pair=True)
+
 
 @dataclass(frozen=True)
 class LidarConfig:
-    elevations_deg: tuple[float, ...] = tuple(float(e) for e in range(-15, 16, 2))  # deg, per ring (ring 0 lowest)
-    rings: tuple[int, ...] = (6, 7, 8, 9)  # rings cast and returned: the middle four (-3, -1, +1, +3 deg)
-    columns: int = 1800  # per revolution (0.2 deg at 10 Hz)
-    max_range: float = 100.0  # m
-    min_range: float = 0.0  # m, nearer returns are dropped (the ROS 2 driver's default is 0.9)
-    range_noise_std: Range = 0.01  # m, Gaussian along the ray, truncated at NOISE_CLIP = 4 sigma
-    dropout_prob: Range = 0.01  # probability that a return is lost
-    mount_x: float = 0.0  # m, sensor position in the robot frame
-    mount_y: float = 0.0  # m
-    mount_height: Range = 0.40  # m, above the ground
+    # deg, per ring (ring 0 lowest)
+    elevations_deg: tuple[float, ...] = setting(
+        tuple(float(e) for e in range(-15, 16, 2)), sequence(number(above=-89.0, below=89.0), 1, MAX_CHANNELS)
+    )
+    # rings cast and returned: the middle four (-3, -1, +1, +3 deg)
+    rings: tuple[int, ...] = setting((6, 7, 8, 9), sequence(whole(at_least=0), 1, MAX_CHANNELS))
+    columns: int = setting(1800, whole(at_least=1, at_most=MAX_COLUMNS))  # per revolution (0.2 deg at 10 Hz)
+    max_range: float = setting(100.0, number(above=0.0, at_most=MAX_RANGE))  # m
+    # m, nearer returns are dropped (the ROS 2 driver's default is 0.9)
+    min_range: float = setting(0.0, number(at_least=0.0))
+    # m, Gaussian along the ray, truncated at NOISE_CLIP = 4 sigma
+    range_noise_std: Range = setting(0.01, number(at_least=0.0, pair=True))
+    dropout_prob: Range = setting(0.01, number(at_least=0.0, at_most=1.0, pair=True))  # probability a return is lost
+    mount_x: float = setting(0.0, number())  # m, sensor position in the robot frame
+    mount_y: float = setting(0.0, number())  # m
+    mount_height: Range = setting(0.40, number(above=0.0, pair=True))  # m, above the ground
     # deg, the sensor's fixed tilt on the robot (a mount error; ROS REP-103: roll about the robot's x,
     # then pitch about its y, positive pitch looks down): `pattern.tilt_matrices`
-    mount_roll_deg: Range = 0.0
-    mount_pitch_deg: Range = 0.0
+    mount_roll_deg: Range = setting(0.0, _TILT)
+    mount_pitch_deg: Range = setting(0.0, _TILT)
 
     def __post_init__(self):
-        if self.columns < 1:
-            raise ValueError(f"LidarConfig.columns must be >= 1, got {self.columns}")
-        if not self.rings or any(r < 0 or r >= len(self.elevations_deg) for r in self.rings):
-            raise ValueError(
-                f"LidarConfig.rings must index elevations_deg (0..{len(self.elevations_deg) - 1}), got {self.rings}"
-            )
+        check_fields(self)
+        if any(r >= len(self.elevations_deg) for r in self.rings):
+            refuse(self, "rings", f"must index elevations_deg (0..{len(self.elevations_deg) - 1}), got {self.rings}")
         if list(self.rings) != sorted(set(self.rings)):
-            raise ValueError(f"LidarConfig.rings must be ascending without repeats, got {self.rings}")
+            refuse(self, "rings", f"must be ascending without repeats, got {self.rings}")
         if list(self.elevations_deg) != sorted(self.elevations_deg):
-            raise ValueError(f"LidarConfig.elevations_deg must ascend with the ring number, got {self.elevations_deg}")
-        if any(abs(e) >= 89.0 for e in self.elevations_deg):
-            raise ValueError(f"LidarConfig.elevations_deg must lie within (-89, 89), got {self.elevations_deg}")
-        if not self.max_range > 0:
-            raise ValueError(f"LidarConfig.max_range must be > 0, got {self.max_range}")
-        if not 0 <= self.min_range < self.max_range:
-            raise ValueError(f"LidarConfig.min_range must be in [0, max_range), got {self.min_range}")
-        for name, low, high, strict in (  # strict: the bounds themselves are refused
-            ("mount_height", 0.0, math.inf, True),
-            ("range_noise_std", 0.0, math.inf, False),
-            ("dropout_prob", 0.0, 1.0, False),
-            ("mount_roll_deg", -MOUNT_TILT_MAX_DEG, MOUNT_TILT_MAX_DEG, True),
-            ("mount_pitch_deg", -MOUNT_TILT_MAX_DEG, MOUNT_TILT_MAX_DEG, True),
-        ):
-            value, pair = getattr(self, name), as_pair(getattr(self, name))
-            if pair is None or not all(math.isfinite(v) for v in pair):
-                raise ValueError(f"LidarConfig.{name} must be a finite number or a (min, max) pair, got {value!r}")
-            if pair[0] > pair[1]:
-                raise ValueError(f"LidarConfig.{name}: min {pair[0]} > max {pair[1]}")
-            if pair[0] < low or pair[1] > high or (strict and (pair[0] == low or pair[1] == high)):
-                bounds = f"{'(' if strict else '['}{low:g}, {high:g}{')' if strict else ']'}"
-                raise ValueError(f"LidarConfig.{name} must be in {bounds}, got {value!r}")
+            refuse(self, "elevations_deg", f"must ascend with the ring number, got {self.elevations_deg}")
+        if self.min_range >= self.max_range:
+            refuse(self, "min_range", f"must be in [0, max_range {self.max_range:g}), got {self.min_range!r}")
 
     @property
     def num_points(self) -> int:
