@@ -221,7 +221,7 @@ def build_parser() -> argparse.ArgumentParser:
     play = sub.add_parser("play", help="one evaluation episode of a trained policy, rendered as a GIF")
     play.add_argument("checkpoint", help="run directory or checkpoint (.pt)")
     play.add_argument("--out", default="play.gif", help="output GIF path")
-    play.add_argument("--length", type=float, default=20.0, help="m, row length of the episode")
+    play.add_argument("--length", type=float, default=20.0, help="m, row length of the episode (at most 100)")
     play.add_argument("--seed", type=int, default=0, help="field, start and action-noise seed")
     play.add_argument("--sampled", action="store_true", help="sample actions from the policy (default: its mean)")
     play.add_argument("--world", default=None, help="a built-in world or a .yaml world file (default: the run's own)")

@@ -224,9 +224,9 @@ def play(
     checkpoint raises `CheckpointError` (a ValueError)."""
     from croprl.controllers.policy import load_policy
 
-    check_value("play: row length (m)", length, number(above=0.0, at_most=MAX_LENGTH))
-    check_value("play: seed", seed, SEED)
-    check_value("play: fps", fps, number(above=0.0, at_most=MAX_FPS))
+    check_value("--length (m, the row)", length, number(above=0.0, at_most=MAX_LENGTH))
+    check_value("--seed", seed, SEED)
+    check_value("fps", fps, number(above=0.0, at_most=MAX_FPS))
     out = Path(out)
     if out.suffix.lower() != ".gif":
         raise ValueError(f"--out {out}: play writes an animated GIF; give a path ending in .gif")

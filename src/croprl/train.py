@@ -203,7 +203,7 @@ def describe_changes(changes: dict, most: int = 6) -> str:
 def record_config_changes(run_dir: Path, checkpoint: Path, iteration: int, changes: dict) -> None:
     """Append this resume's accepted edits to the run's config_changes.yaml (oldest first)."""
     path = run_dir / "config_changes.yaml"
-    history = yaml.safe_load(path.read_text()) if path.is_file() else []
+    history = load_yaml(path.read_text(), str(path)) if path.is_file() else []
     history = history if isinstance(history, list) else []
     history.append(
         {
