@@ -143,7 +143,7 @@ def test_set_refuses_a_duplicate_key_and_trains_nothing(tmp_path, capsys):
         (["scan", "--x", "1e12"], "scan pose x"),
         (["scan", "--y=-1e9"], "scan pose y"),
         (["scan", "--seed", str(2**64)], "scan: seed must be a whole number in [0, 2**63)"),
-        (["play", "nowhere.pt", "--length", "1e6"], "play: error: --length (m, the row) must be a finite number in (0, 100]"),
+        (["play", "nowhere.pt", "--length", "1e6"], "--length (m, the row) must be a finite number in (0, 100]"),
         (["play", "nowhere.pt", "--seed", "-1"], "play: error: --seed"),
     ],
 )

@@ -5,11 +5,12 @@
     v, omega = follower.step(points, ring)         # one VLP-16 scan -> the command (or a stop, and why)
 
 Modules: `config` (the JSON the runtime preprocesses by), `channels` (middle-channel selection, ring
-checked by elevation, the sensor's identity), `coverage` (does a scan go round), `ground` (the mount
-height from the scan's own ground), `watchdog` (its limits, stamps and clocks), `reasons` (the stop
-codes), `follower` (the runtime), `pointcloud2` (PointCloud2 decoding by its field table),
-`recordings` (rosbag2 and .pcd readers) and `mcap_crc` (MCAP's checksums), `replay` (`croprl
-replay`), `node` (the ROS 2 node), `bench` (the timing, on a recording).
+checked by elevation, the sensor's identity), `coverage` (does a scan go round), `corridor` (plants on
+both sides of the robot), `ground` (the mount height from the scan's own ground), `watchdog` (its
+limits, stamps and clocks), `reasons` (the stop codes), `follower` (the runtime), `pointcloud2`
+(PointCloud2 decoding by its field table), `recordings` (rosbag2 and .pcd readers) and `mcap_crc`
+(MCAP's checksums), `replay` (`croprl replay`), `node` (the ROS 2 node), `bench` (the timing, on a
+recording).
 
 This package is the robot install (`pip install "croprl[robot]"`): it imports nothing of the
 simulator, training or evaluation (tests/test_robot_install.py holds it to that). The tools that hold

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-SAMPLED = 2048  # points the sectors are counted on: a real revolution puts hundreds in every sector
+SAMPLED = 2048  # returns the sectors are counted on: a real revolution puts hundreds in every sector
 
 
 @dataclass(frozen=True)
@@ -33,8 +33,13 @@ def sectors_filled(xyz: np.ndarray, returns: np.ndarray, sectors: int) -> np.nda
 
     A sector counts when it holds a tenth of the returns an even spread would put there: a few stray
     points in the missing half of a revolution do not make it whole."""
-    stride = max(1, len(xyz) // SAMPLED)
-    points = np.compress(returns[::stride], xyz[::stride], axis=0).astype(np.float64)
+    # Sample the returns, never the raw array: a stride over slots can land on nothing but the
+    # non-returns (NaN at every other index of an organized cloud, +inf every 10th point) and call a
+    # whole revolution empty. Drivers send returns in firing order (or ring by ring), azimuth after
+    # azimuth, so every k-th return keeps each direction's share, for 2048 arctangents, not 20 000.
+    valid = np.flatnonzero(returns)
+    valid = valid[:: max(1, len(valid) // SAMPLED)]
+    points = xyz[valid].astype(np.float64)
     azimuth = np.arctan2(points[:, 1], points[:, 0])  # [-pi, pi]
     sector = np.clip(((azimuth + math.pi) * (sectors / (2 * math.pi))).astype(np.int64), 0, sectors - 1)
     return np.bincount(sector, minlength=sectors) >= max(1.0, 0.1 * len(points) / sectors)

@@ -10,7 +10,9 @@ The robot never drives on a scan it cannot trust. A scan stops it (the command (
 after the newest one, it is not an array of points, it holds no returns, its rings or elevations
 are not the policy's sensor's, it does not go round the revolution, too few of its points are on
 the policy's channels, its ground is not where the policy's mount height puts it (or has not been
-seen for `ground.grace_scans` scans), its row map holds too little to steer by, or the model returns
+seen for `ground.grace_scans` scans), its row map holds too little to steer by or has shown plants on
+one side of the corridor only for longer than `corridor.grace_scans` scans (`croprl.deploy.corridor`;
+off with `require_both_rows=False` for a policy trained for such corridors), or the model returns
 NaN. `check(now)` stops it when no usable scan has arrived for `scan_timeout`, or when `now` comes
 from a clock behind the stamps. After any stop, or a gap in the stamps, the history starts again
 from the next map, as an episode does in training: a stale history would describe where the robot was.
@@ -27,6 +29,7 @@ import numpy as np
 
 from croprl.deploy.channels import assign_channels, policy_points
 from croprl.deploy.config import DeployConfig, DeployConfigError, find_config
+from croprl.deploy.corridor import SIDES, CorridorBounds, CorridorCheck
 from croprl.deploy.coverage import describe_gap, sectors_filled
 from croprl.deploy.ground import Ground, measure_ground
 from croprl.deploy.pointcloud2 import CloudError, xyz_ring
@@ -38,6 +41,7 @@ from croprl.deploy.reasons import (
     MOUNT_HEIGHT,
     MOUNT_TILT,
     NO_GROUND,
+    ONE_SIDED_CORRIDOR,
     PARTIAL_REVOLUTION,
     POLICY_OUTPUT,
     SPARSE_ROW_MAP,
@@ -49,7 +53,7 @@ from croprl.deploy.watchdog import Stamps, WatchdogConfig
 from croprl.policy_io import FrameHistory, actor_input, omega_of_action
 from croprl.rowmap import row_map
 
-__all__ = ["STOP", "Command", "RowFollower", "ScanReport", "WatchdogConfig"]
+__all__ = ["STOP", "Command", "CorridorCheck", "RowFollower", "ScanReport", "WatchdogConfig"]
 
 
 class Command(NamedTuple):
@@ -66,6 +70,7 @@ class ScanReport:
     ground: Ground | None  # None: too little ground seen to measure it
     coverage: float  # share of azimuth sectors with a return
     occupied_cells: int  # row-map cells with anything in them
+    corridor_cells: tuple[int, int] | None = None  # occupied (right, left) in the corridor check's window; None: off
 
 
 def _session(model: Path, threads: int):
@@ -89,6 +94,9 @@ class RowFollower:
         mount_height: float | None = None,  # m, this robot's sensor height, checked against training's at once
         # m, the field's row spacing (a farm setting): needed by a policy whose row map is in units of it
         row_spacing: float | None = None,
+        # stop where the row map shows plants on one side only: off for a policy trained for such corridors
+        require_both_rows: bool = True,
+        corridor: CorridorCheck | None = None,  # its thresholds; None: CorridorCheck()
     ):
         watchdog = WatchdogConfig() if watchdog is None else watchdog
         if not isinstance(watchdog, WatchdogConfig):
@@ -100,6 +108,7 @@ class RowFollower:
         cfg = self.config
         self._check_mount(cfg, mount_height)
         self.row_spacing = _check_row_spacing(cfg, row_spacing)
+        self._corridor = _corridor_bounds(cfg, require_both_rows, corridor)
         self.session = _session(self.model_path, threads)
         self._check_model(cfg)
         self._input = self.session.get_inputs()[0].name
@@ -200,7 +209,8 @@ class RowFollower:
                 f"the row map has {occupied} occupied cells, fewer than {dog.min_occupied_cells}: "
                 "no rows within its window to steer by",
             )
-        return ScanReport(frame, ground, coverage, occupied)
+        sides = None if self._corridor is None else self._corridor.window.sides(frame)
+        return ScanReport(frame, ground, coverage, occupied, sides)
 
     def preprocess(self, points, ring=None) -> np.ndarray:
         """One scan -> its row map (cells_x, cells_y) float32; ScanError if it cannot be used."""
@@ -224,11 +234,14 @@ class RowFollower:
     def _step(self, points, ring, stamp) -> Command:
         if self._since_ground is not None:
             self._since_ground += 1
+        if self._corridor is not None:
+            self._corridor.tick()
         stamp = self._stamps.admit(stamp)
         self.last_report = None
         report = self.inspect(points, ring)
         self.last_report = report
         self._judge_ground(report.ground)
+        self._judge_corridor(report.corridor_cells)
         if self._frames is None or self._stamps.gap(stamp):
             self._frames = FrameHistory.filled(report.row_map[None], self.config.history)  # as after a reset
             in_flight = 0.0  # a fresh history follows a stop: the robot was commanded omega = 0
@@ -261,6 +274,24 @@ class RowFollower:
                 f"grace {grace} scans): the robot does not drive on a mount it cannot check",
             )
 
+    def _judge_corridor(self, cells: tuple[int, int] | None) -> None:
+        """Stop once a side of the corridor has shown no plant for more than `grace_scans` scans."""
+        if self._corridor is None:
+            return
+        side = self._corridor.judge(cells)
+        if side is None:
+            return
+        check = self._corridor.check
+        scale = float(self.config.row_map.lateral_scale(self.row_spacing))  # the map's metres are the field's
+        raise ScanError(
+            ONE_SIDED_CORRIDOR,
+            f"no plant on the {SIDES[side]} of the corridor for {self._corridor.unseen[side]} scans (occupied cells "
+            f"right/left {cells[0]}/{cells[1]} within {check.ahead:g} m ahead, {check.margin * scale:.2f}-"
+            f"{check.reach * scale:.2f} m to each side; fewer than {check.min_cells} for more than grace_scans = "
+            f"{check.grace_scans}): an outer lane or a missing row, which the policy was not trained for "
+            "(require_both_rows=False for one that was)",
+        )
+
     def check(self, now: float) -> Command | None:
         """The watchdog's tick: STOP if no usable scan arrived within scan_timeout of `now`, else None."""
         reason = self._stamps.check(now)
@@ -275,6 +306,8 @@ class RowFollower:
         """Forget everything scans taught: history, stamps, the ground check (a new run, a new clock)."""
         self._frames, self._since_ground = None, None
         self._stamps.reset()
+        if self._corridor is not None:
+            self._corridor.reset()
 
     def stop(self, reason: str, code: str = UNDECODABLE) -> Command:
         """Stop for a reason found outside the follower (a message that did not decode, say)."""
@@ -300,6 +333,17 @@ def _check_row_spacing(cfg: DeployConfig, row_spacing: float | None) -> float | 
             "parameter, --row-spacing)"
         )
     return float(row_spacing) if row_spacing is not None else None
+
+
+def _corridor_bounds(cfg: DeployConfig, require: bool, check: CorridorCheck | None) -> CorridorBounds | None:
+    """The corridor check's memory, or None where it is off; DeployConfigError for options that are not
+    a yes or no and a CorridorCheck, or a row map that does not hold the check's window."""
+    if not isinstance(require, bool):
+        raise DeployConfigError(f"require_both_rows must be True or False, got {require!r}")
+    check = CorridorCheck() if check is None else check
+    if not isinstance(check, CorridorCheck):
+        raise DeployConfigError(f"corridor must be a CorridorCheck, got {type(check).__name__}")
+    return CorridorBounds(check, cfg.row_map) if require else None
 
 
 def _coordinates(points, ring) -> tuple[np.ndarray, np.ndarray | None]:

@@ -22,6 +22,7 @@ NO_GROUND = "no_ground"  # the ground is not seen, and was not seen recently eno
 MOUNT_HEIGHT = "mount_height"  # the ground is not where the policy's mount height puts it
 MOUNT_TILT = "mount_tilt"  # the ground is tilted more than the robot may lean: a tilted mount, or a slope
 SPARSE_ROW_MAP = "sparse_row_map"  # a row map with too little in it to steer by
+ONE_SIDED_CORRIDOR = "one_sided_corridor"  # plants on one side of the corridor only, for longer than a gap
 POLICY_OUTPUT = "policy_output"  # the model returned NaN or inf
 UNDECODABLE = "undecodable_cloud"  # a PointCloud2 that does not decode (set by the node and replay)
 INTERNAL_ERROR = "internal_error"  # a bug: the robot stops, the node lives on
@@ -29,7 +30,7 @@ INTERNAL_ERROR = "internal_error"  # a bug: the robot stops, the node lives on
 CODES = (
     NO_SCAN_YET, BAD_STAMP, STALE_STAMP, SCAN_TIMEOUT, CLOCK_MISMATCH, MALFORMED_SCAN, NO_POINTS,
     SENSOR_MISMATCH, RING_MISMATCH, PARTIAL_REVOLUTION, FEW_POINTS, NO_GROUND, MOUNT_HEIGHT, MOUNT_TILT,
-    SPARSE_ROW_MAP, POLICY_OUTPUT, UNDECODABLE, INTERNAL_ERROR,
+    SPARSE_ROW_MAP, ONE_SIDED_CORRIDOR, POLICY_OUTPUT, UNDECODABLE, INTERNAL_ERROR,
 )  # fmt: skip
 
 
