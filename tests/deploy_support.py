@@ -23,6 +23,7 @@ class Recording:
     onnx_path: Path
     json_path: Path
     scans: list  # croprl.deploy.recordings.Scan, decoded from the bag
+    checkpoint: Path  # the policy's checkpoint, to export it otherwise
 
     def xyz_ring(self, k: int) -> tuple[np.ndarray, np.ndarray]:
         from croprl.deploy.pointcloud2 import xyz_ring
@@ -46,7 +47,7 @@ def recording(tmp_path_factory) -> Recording:
         record = record_sim(checkpoint, root / "bag", scans=SCANS)
         # a random policy drives until it touches a plant: 28 scans here; the tests need a couple of dozen
         assert len(record.omega) >= MIN_SCANS, f"the random policy collided after {len(record.omega)} scans"
-        _made["recording"] = Recording(record, onnx_path, json_path, list(read_scans(record.bag)))
+        _made["recording"] = Recording(record, onnx_path, json_path, list(read_scans(record.bag)), checkpoint)
     return _made["recording"]
 
 

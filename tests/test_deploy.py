@@ -71,7 +71,7 @@ def test_a_policy_in_units_of_the_row_spacing_drives_at_its_fields_spacing(tmp_p
     assert result["max_abs_delta_omega"] < 1e-5
     with pytest.raises(DeployConfigError, match="give the field's row spacing"):
         RowFollower(onnx_path)
-    with pytest.raises(DeployConfigError, match="row_spacing must be"):
+    with pytest.raises(DeployConfigError, match=r"row_spacing: must be a number in \[0.3, 5\] m, got -0.85"):
         RowFollower(onnx_path, row_spacing=-0.85)
     # at another spacing the same scan is another map: the setting matters
     xyz, ring = xyz_ring(next(iter(read_scans(record.bag))).cloud)

@@ -30,6 +30,15 @@ def rec(tmp_path_factory):
     return recording(tmp_path_factory)
 
 
+@pytest.fixture(scope="module")
+def trained_one_sided(rec, tmp_path_factory):
+    """The recording's policy exported with the exporter's word that it was trained in one-sided corridors."""
+    from croprl.export import export_policy
+
+    onnx_path, _ = export_policy(rec.checkpoint, tmp_path_factory.mktemp("one_sided"), one_sided_corridors=True)
+    return onnx_path
+
+
 def scans_along(shift: float, count: int = SCANS, seed: int = 0, **field):
     """`count` full 16-ring revolutions of one straight default-world field, from x = 3 m forward 0.056 m
     apart, the robot `shift` row spacings to the left of the rows' centre line: (count, P, 3), ring (P,)."""
@@ -70,9 +79,11 @@ def left_plants(xyz: np.ndarray) -> np.ndarray:
         ({}, 0.0, GRACE + 1, [GRACE], "left"),  # one scan more stops once; plants seen again, it drives on
     ],
 )
-def test_a_corridor_with_plants_on_one_side_only_stops_after_the_grace(rec, field, shift, gap, stops, side):
+def test_a_corridor_with_plants_on_one_side_only_stops_after_the_grace(
+    rec, trained_one_sided, field, shift, gap, stops, side
+):
     points, ring = scans_along(shift, **field)
-    follower, trained_for_it = RowFollower(rec.onnx_path), RowFollower(rec.onnx_path, require_both_rows=False)
+    follower, trained_for_it = RowFollower(rec.onnx_path), RowFollower(trained_one_sided)
     stopped = []
     for k, xyz in enumerate(points):
         keep = ~left_plants(xyz) if k < gap else np.ones(len(xyz), dtype=bool)
@@ -123,6 +134,8 @@ def test_every_corridor_setting_takes_the_ends_of_its_bounds():
     [
         (lambda p: RowFollower(p, require_both_rows="yes"), "require_both_rows must be True or False"),
         (lambda p: RowFollower(p, require_both_rows=1), "require_both_rows must be True or False"),
+        # the check is switched off only by the policy's own hashed policy.json, never from outside
+        (lambda p: RowFollower(p, require_both_rows=False), "was not trained in corridors bounded on one side"),
         (lambda p: RowFollower(p, corridor={"ahead": 0.8}), "corridor must be a CorridorCheck"),
         (lambda p: RowFollower(p, corridor=CorridorCheck(margin=0.3, reach=0.3)), "between margin and reach"),
         # a row map that starts ahead of the sensor, or is narrower than the check's reach

@@ -386,19 +386,38 @@ def test_a_resume_after_a_kill_logs_each_iteration_once(tmp_path):
         assert scalars[tag][0] == [0, 1, 2, 3], tag
 
 
-def test_torch_threads_auto_is_one_on_few_cores_and_recorded_in_the_run(tmp_path, capsys):
-    from croprl._threads import choose_torch_threads
+def test_torch_threads_auto_gives_the_update_the_faster_count_as_the_load_changes():
+    from croprl._threads import UpdateThreads
 
-    assert choose_torch_threads("auto", cores=1)[0] == 1 == choose_torch_threads("auto", cores=2)[0]
-    assert choose_torch_threads("auto", cores=4)[0] == 3 and choose_torch_threads("auto", cores=64)[0] == 8
-    assert choose_torch_threads(2, cores=2) == (2, "set in the config")
+    threads = UpdateThreads("auto", cores=2, probe_every=5)
+    assert threads.candidates == (1, 2) and threads.rollout == 1
+    chosen = []
+    for k in range(30):
+        count = threads.next()
+        chosen.append(count)
+        busy = k >= 15  # another process takes a core halfway: two threads then wait for each other
+        threads.record(count, {1: 1.5, 2: 3.7 if busy else 0.9}[count])
+    assert chosen[:2] == [1, 2] and set(chosen[2:15]) - {2} == {1}  # idle: 2, the probes at 1
+    assert chosen[-5:].count(1) >= 4  # loaded: 1 within a few updates, the probes at 2
+    assert UpdateThreads("auto", cores=64).candidates == (1, 8) and UpdateThreads("auto", cores=1).candidates == (1,)
+    pinned = UpdateThreads(2, cores=8)
+    assert pinned.candidates == (2,) and pinned.rollout == 2 and "set in the config" in pinned.describe()
     assert presets.resolve("cpu")["torch_threads"] == "auto"
     with pytest.raises(ValueError, match="torch_threads must be auto or a whole number >= 1"):
         presets.resolve("cpu", {"torch_threads": 0})
-    run_dir = _train_tiny(tmp_path, "--set", "torch_threads=2")
-    assert yaml.safe_load((run_dir / "config.yaml").read_text())["torch_threads"] == 2
+
+
+def test_training_is_bit_identical_at_one_and_two_threads_and_logs_the_count(tmp_path, capsys):
+    """What lets `auto` re-choose the count mid-run: it changes how fast a run goes, not what it learns."""
+    runs = {count: _train_tiny(tmp_path / str(count), "--set", f"torch_threads={count}") for count in (1, 2)}
     assert "PyTorch threads 2 (set in the config)" in capsys.readouterr().out
+    one, two = (load_checkpoint(runs[c] / "checkpoints" / "latest.pt") for c in (1, 2))
+    for key in ("actor_state_dict", "critic_state_dict"):
+        for name, weights in one[key].items():
+            assert torch.equal(weights, two[key][name]), name
+    assert read_scalars(runs[2])["Perf/torch_threads"][1] == [2, 2]
     with mock.patch("croprl._threads.usable_cores", return_value=2):
         auto = _train_tiny(tmp_path / "auto")
-    assert yaml.safe_load((auto / "config.yaml").read_text())["torch_threads"] == 1
-    assert "PyTorch threads 1 (auto: 2 usable core(s)" in capsys.readouterr().out
+    assert "PyTorch threads auto: the update at 1 or 2" in capsys.readouterr().out
+    assert yaml.safe_load((auto / "config.yaml").read_text())["torch_threads"] == "auto"
+    assert read_scalars(auto)["Perf/torch_threads"][1] == [1, 2]  # each count measured once first

@@ -1,25 +1,31 @@
-"""PyTorch's intra-op thread pool: how many threads training gives it, and a block held at a count.
+"""PyTorch's intra-op thread pool: how many threads the PPO update gets, and a block held at a count.
 
-Why training defaults to one PyTorch thread on a small machine: PyTorch's pool splits each op across
-its threads and waits at a barrier for all of them. When another process takes a core, the OS parks
-one of the two threads and every op of the PPO update waits for it. Measured on a 2-core machine (an
-MLP forward, backward and Adam step on 1536 x 2700, the `cpu` preset's mini-batch; `croprl bench`
-prints the same): 56 ms at 2 threads and 80 ms at 1 when the machine is idle, but 179 ms at 2 and 79 ms
-at 1 beside one busy process (OMP_WAIT_POLICY=PASSIVE: 108 ms). Two threads save a third of the update
-on an idle machine and cost more than twice that on a shared one (a laptop with a browser, CI, a
-server), so on few cores the default is one. docs/training.md has the training throughput both ways.
+PyTorch's pool splits each op across its threads and waits at a barrier for all of them. When another
+process takes a core, the OS parks one of them and every op waits for it. Measured on a 2-core machine
+(`croprl train`, the `cpu` preset; docs/training.md): the PPO update took 0.90 s an iteration at 2
+threads and 1.48 s at 1 on the idle machine, but 3.68 s at 2 beside one busy process, where one thread
+stays near its idle time. No fixed count is right on both machines, and a laptop or CI is loaded now
+and idle a minute later, so `torch_threads: auto` re-chooses the update's count as training goes, from
+the update's own measured times (`UpdateThreads`). The rollout runs at one thread (its ops are small
+and run between the caster's Numba kernels, which already use every core).
+
+Training is bit-identical at 1 and 2 threads (the `cpu` preset's 80 iterations gave identical weights,
+and tests/test_train.py checks a short run), so the choice changes how fast a run goes, not what it
+learns. A number instead of "auto" holds the count for every phase, as before.
 """
 
 from __future__ import annotations
 
 import os
+import statistics
+from collections import deque
 from contextlib import contextmanager
 
 import torch
 
 AUTO = "auto"
-FEW_CORES = 2  # at most this many usable cores: one PyTorch thread (measured, above)
-MAX_AUTO_THREADS = 8
+MAX_THREADS = 8  # the most "auto" gives the update on a big machine
+PROBE_EVERY = 10  # iterations between two updates at the other count, to notice the load change
 
 
 def usable_cores() -> int:
@@ -30,20 +36,49 @@ def usable_cores() -> int:
         return os.cpu_count() or 1
 
 
-def choose_torch_threads(setting: int | str = AUTO, cores: int | None = None) -> tuple[int, str]:
-    """The PyTorch thread count for training and why: `setting` is a count, or "auto".
+class UpdateThreads:
+    """PyTorch's thread count for each PPO update: fixed, or under "auto" the faster of one thread and
+    all usable cores (at most MAX_THREADS) by the update's recent measured times, the other tried once
+    every PROBE_EVERY updates. `rollout` is the count for everything else."""
 
-    "auto" is one thread on up to FEW_CORES usable cores; on more, all but one core (at most
-    MAX_AUTO_THREADS), which leaves a core to whatever else runs there. The count is fixed for the
-    whole run, never re-chosen from timings: results are bit-identical only for one thread count, and a
-    run's config records the count it used."""
-    if setting != AUTO:
-        return int(setting), "set in the config"
-    cores = usable_cores() if cores is None else cores
-    if cores <= FEW_CORES:
-        return 1, f"auto: {cores} usable core(s); a second PyTorch thread stalls whenever another process runs"
-    count = min(cores - 1, MAX_AUTO_THREADS)
-    return count, f"auto: {cores} usable cores, one left to other processes"
+    def __init__(self, setting: int | str = AUTO, cores: int | None = None, probe_every: int = PROBE_EVERY):
+        self.auto = setting == AUTO
+        if self.auto:
+            cores = usable_cores() if cores is None else cores
+            self.candidates = (1,) if cores <= 1 else (1, min(cores, MAX_THREADS))
+            self.rollout = 1
+        else:
+            self.candidates = (int(setting),)
+            self.rollout = int(setting)
+        self.probe_every = probe_every
+        self.times = {count: deque(maxlen=3) for count in self.candidates}
+        self.updates = 0
+        self.current = self.candidates[-1]
+
+    def next(self) -> int:
+        """The count for the coming update."""
+        untried = [count for count in self.candidates if not self.times[count]]
+        if untried:
+            return untried[0]
+        best = min(self.candidates, key=lambda count: statistics.median(self.times[count]))
+        if len(self.candidates) > 1 and self.updates % self.probe_every == self.probe_every - 1:
+            return next(count for count in self.candidates if count != best)  # the load may have changed
+        return best
+
+    def record(self, count: int, seconds: float) -> None:
+        self.times[count].append(seconds)
+        self.updates += 1
+        self.current = count
+
+    def describe(self) -> str:
+        if not self.auto:
+            return f"PyTorch threads {self.rollout} (set in the config)"
+        if len(self.candidates) == 1:
+            return "PyTorch threads 1 (auto: one usable core)"
+        return (
+            f"PyTorch threads auto: the update at {' or '.join(map(str, self.candidates))}, re-chosen from its "
+            f"measured times (the other tried every {self.probe_every} updates), the rollout at 1"
+        )
 
 
 @contextmanager

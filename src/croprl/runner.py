@@ -20,7 +20,7 @@ import torch
 from rsl_rl.runners import OnPolicyRunner
 
 import croprl
-from croprl._threads import choose_torch_threads
+from croprl._threads import UpdateThreads, torch_threads
 from croprl.checkpoint import CheckpointError, load_checkpoint, save_checkpoint
 from croprl.controllers.policy import PolicyController
 from croprl.curriculum import blend, level_at
@@ -42,10 +42,14 @@ class CropRowRunner(OnPolicyRunner):
         self.iterations_done = 0
         self.best_score = -float("inf")
         self.launch_time = time.time()
-        torch.set_num_threads(choose_torch_threads(cfg["torch_threads"])[0])
+        self.update_threads = UpdateThreads(cfg["torch_threads"])
+        torch.set_num_threads(self.update_threads.rollout)
         torch.manual_seed(cfg["seed"] * 1000 + rank)
         log_dir = str(run_dir) if run_dir is not None else None
         super().__init__(make_env(cfg, rank), rsl_rl_config(cfg), log_dir, cfg["device"])
+        # rsl-rl's loop calls alg.update() once an iteration: there the update gets its own thread count
+        self._ppo_update = self.alg.update
+        self.alg.update = self._update_at_chosen_threads
         self.logger = CropRowLogger(
             log_dir=log_dir,
             cfg=self.cfg,
@@ -130,6 +134,14 @@ class CropRowRunner(OnPolicyRunner):
         self.logger.purge_step = self.iterations_done
         return payload.get("infos")
 
+    def _update_at_chosen_threads(self, *args, **kwargs):
+        count = self.update_threads.next()
+        start = time.perf_counter()
+        with torch_threads(count):
+            out = self._ppo_update(*args, **kwargs)
+        self.update_threads.record(count, time.perf_counter() - start)
+        return out
+
     # -- croprl's per-iteration hook (called by the logger after rsl-rl's own logging) --------
 
     def _after_iteration(self, it: int, total_it: int) -> dict | None:
@@ -160,8 +172,10 @@ class CropRowRunner(OnPolicyRunner):
                 },
                 self.run_dir / "snapshots" / f"iter_{done:05d}.pt",
             )
+        # the thread count this iteration's update ran at (torch_threads: auto re-chooses it)
+        scalars = {**(scalars or {}), "Perf/torch_threads": self.update_threads.current}
         if self.curriculum:
-            scalars = {**(scalars or {}), "Curriculum/level": self.curriculum_level}
+            scalars["Curriculum/level"] = self.curriculum_level
         return scalars
 
     def _widen(self, done: int, total: int) -> None:

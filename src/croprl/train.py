@@ -25,7 +25,7 @@ import torch
 import yaml
 
 from croprl import presets
-from croprl._threads import choose_torch_threads
+from croprl._threads import UpdateThreads
 from croprl.checkpoint import CheckpointError, load_checkpoint
 from croprl.controllers.policy import PolicyController
 from croprl.deploy.atomic import write_text
@@ -73,15 +73,12 @@ def run(args) -> Path | None:
         cfg = config_from_args(args)
         name = args.name or cfg["preset"]
         run_dir = Path(args.runs_dir) / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-        # the count is fixed for the run and written into its config.yaml: a resume, or the same
-        # command on another machine with --set torch_threads=N, reproduces it
-        cfg["torch_threads"], threads_why = choose_torch_threads(cfg["torch_threads"])
     if str(cfg["device"]).startswith("cuda") and not torch.cuda.is_available():
         raise ValueError(f"--device {cfg['device']}: this PyTorch build sees no CUDA device (use --device cpu)")
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))  # whole or the old one kept
-        threads = f"PyTorch threads {cfg['torch_threads']}" + ("" if resume_from else f" ({threads_why})")
+        threads = UpdateThreads(cfg["torch_threads"]).describe()
         print(
             f"croprl train: preset {cfg['preset']}, {cfg['world']['name']} world, {cfg['env']['num_envs']} envs "
             f"x {world_size} process(es), {cfg['iterations']} iterations, {threads} -> {run_dir}",
@@ -127,7 +124,6 @@ def resume_config(run_dir: Path, args, record: bool = True) -> tuple[dict, Path]
         presets.validate(cfg)
     except (KeyError, TypeError) as error:
         raise ValueError(f"--resume {run_dir}: config.yaml is not a croprl training config ({error!r})") from None
-    cfg["torch_threads"] = choose_torch_threads(cfg["torch_threads"])[0]  # a hand-written "auto"
 
     checkpoints = run_dir / "checkpoints"
     latest, best = checkpoints / "latest.pt", checkpoints / "best.pt"
@@ -143,7 +139,8 @@ def resume_config(run_dir: Path, args, record: bool = True) -> tuple[dict, Path]
         trained = upgrade_config(trained, str(latest))
         trained.setdefault("checkpoint_seconds", 120.0)
         trained.setdefault("torch_threads", 2)
-        changes = config_changes(trained, cfg, ignore=("iterations",))
+        # torch_threads changes how fast, not what a run learns (croprl._threads)
+        changes = config_changes(trained, cfg, ignore=("iterations", "torch_threads"))
         shapes = shape_changes(trained, cfg)
         if shapes:
             raise ValueError(

@@ -148,6 +148,10 @@ class DeployConfig:
     croprl_version: str
     # the policy also reads its last action, clip(a, -1, 1), after the maps (0 after a fresh history)
     last_command: bool = False
+    # the policy was trained in corridors bounded on one side only (an outer lane, a missing row): the
+    # robot drives there. False, as every croprl world trains between two rows: the robot stops there
+    # (croprl.deploy.corridor). JSON written before it: false
+    one_sided_corridors: bool = False
     source: dict = field(default_factory=dict)  # where it came from: checkpoint, iteration, preset, world
 
     def __post_init__(self):
@@ -156,8 +160,9 @@ class DeployConfig:
                 raise DeployConfigError(f"{name}: must be a {kind.__name__}, got {getattr(self, name)!r}")
         for name, bounds in _TOP.items():
             _set(self, name, bounds.check(name, getattr(self, name)))
-        if not isinstance(self.last_command, bool):
-            raise DeployConfigError(f"last_command must be true or false, got {self.last_command!r}")
+        for name in ("last_command", "one_sided_corridors"):
+            if not isinstance(getattr(self, name), bool):
+                raise DeployConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
         for name in ("model_file", "model_sha256", "croprl_version"):
             _text(name, getattr(self, name))
         if Path(self.model_file).name != self.model_file or self.model_file in (".", ".."):
@@ -207,7 +212,8 @@ class DeployConfig:
         if not isinstance(body, dict) or body.get("format") != FORMAT:
             raise DeployConfigError(f"{where} is not a croprl deployment config (no format {FORMAT!r})")
         try:
-            top = _entries(body, DeployConfig, "", extra=("format", DIGEST_KEY), optional=("last_command", "source"))
+            optional = ("last_command", "one_sided_corridors", "source")
+            top = _entries(body, DeployConfig, "", extra=("format", DIGEST_KEY), optional=optional)
             top["row_map"] = RowMapConfig(**_row_map(top["row_map"]))
             top["sensor"] = SensorConfig(**_entries(top["sensor"], SensorConfig, "sensor."))
             return DeployConfig(**top)

@@ -5,7 +5,7 @@ lane, a row missing for metres) its row map is a picture it never saw: in the si
 hold a lane a few centimetres nearer the visible row and, in bends, drive into it
 (`scripts/one_sided_corridor.py`, docs/deployment.md). So the robot stops, with
 `one_sided_corridor`, where its own row map shows no plant on one side for `grace_scans` scans, unless
-the policy was trained for such corridors (`RowFollower(require_both_rows=False)`).
+the policy was trained for such corridors (its policy.json says `one_sided_corridors: true`).
 
 A side is judged in the policy's own row map: occupied cells from `margin` to `reach` beside the
 robot's centre line, in the first `ahead` metres. Near the robot because rows bend across the centre
@@ -82,7 +82,7 @@ class Window:
                 f"the policy's row map (x {row_map.x_min:g} to {row_map.x_min + row_map.x_length:g} m, y "
                 f"{row_map.y_min:g} to {row_map.y_min + row_map.y_length:g} m) does not hold the corridor check's "
                 f"window ({check.ahead:g} m ahead, {check.reach:g} m to each side): give a CorridorCheck that fits it "
-                "or require_both_rows=False"
+                "(or export a policy trained for one-sided corridors)"
             )
         return Window(slice(first, last), right, left)
 

@@ -27,6 +27,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from croprl.deploy import config as deploy_config
 from croprl.deploy.channels import assign_channels, policy_points
 from croprl.deploy.config import DeployConfig, DeployConfigError, find_config
 from croprl.deploy.corridor import SIDES, CorridorBounds, CorridorCheck
@@ -94,8 +95,9 @@ class RowFollower:
         mount_height: float | None = None,  # m, this robot's sensor height, checked against training's at once
         # m, the field's row spacing (a farm setting): needed by a policy whose row map is in units of it
         row_spacing: float | None = None,
-        # stop where the row map shows plants on one side only: off for a policy trained for such corridors
-        require_both_rows: bool = True,
+        # stop where the row map shows plants on one side only. None: as the policy says (on, unless its
+        # policy.json says it was trained in such corridors); False is refused for a policy that was not
+        require_both_rows: bool | None = None,
         corridor: CorridorCheck | None = None,  # its thresholds; None: CorridorCheck()
     ):
         watchdog = WatchdogConfig() if watchdog is None else watchdog
@@ -140,9 +142,7 @@ class RowFollower:
             )
         if mount_height is None:
             return
-        number = isinstance(mount_height, int | float) and not isinstance(mount_height, bool)
-        if not (number and math.isfinite(mount_height) and mount_height > 0):
-            raise DeployConfigError(f"mount_height must be a finite height > 0 in metres, got {mount_height!r}")
+        mount_height = deploy_config.MOUNT_HEIGHT.check("mount_height", mount_height)  # as the node bounds it
         if abs(mount_height - cfg.sensor.mount_height) > ground.tolerance:
             raise DeployConfigError(
                 f"the sensor is mounted at {mount_height:.2f} m but the policy was trained at "
@@ -323,9 +323,7 @@ def _check_row_spacing(cfg: DeployConfig, row_spacing: float | None) -> float | 
     """The row spacing the follower draws its maps at; a clear error for a policy that needs one and
     was not given it, or for one that is not a distance."""
     if row_spacing is not None:
-        number = isinstance(row_spacing, int | float) and not isinstance(row_spacing, bool)
-        if not (number and math.isfinite(row_spacing) and row_spacing > 0):
-            raise DeployConfigError(f"row_spacing must be a finite distance > 0 in metres, got {row_spacing!r}")
+        row_spacing = deploy_config.ROW_SPACING.check("row_spacing", row_spacing)
     if cfg.row_map.per_row_spacing and row_spacing is None:
         raise DeployConfigError(
             f"this policy reads row maps in units of the row spacing (trained at {cfg.row_map.spacing_reference:g} m "
@@ -338,8 +336,16 @@ def _check_row_spacing(cfg: DeployConfig, row_spacing: float | None) -> float | 
 def _corridor_bounds(cfg: DeployConfig, require: bool, check: CorridorCheck | None) -> CorridorBounds | None:
     """The corridor check's memory, or None where it is off; DeployConfigError for options that are not
     a yes or no and a CorridorCheck, or a row map that does not hold the check's window."""
+    if require is None:
+        require = not cfg.one_sided_corridors
     if not isinstance(require, bool):
         raise DeployConfigError(f"require_both_rows must be True or False, got {require!r}")
+    if not require and not cfg.one_sided_corridors:
+        # a safety check is switched off only for the policy it does not fit, never for one it protects
+        raise DeployConfigError(
+            "require_both_rows=False: this policy was not trained in corridors bounded on one side only "
+            "(its policy.json says one_sided_corridors: false), so the robot stops there"
+        )
     check = CorridorCheck() if check is None else check
     if not isinstance(check, CorridorCheck):
         raise DeployConfigError(f"corridor must be a CorridorCheck, got {type(check).__name__}")
