@@ -32,10 +32,17 @@ def rec(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def trained_one_sided(rec, tmp_path_factory):
-    """The recording's policy exported with the exporter's word that it was trained in one-sided corridors."""
+    """The recording's policy as a policy trained in one-sided corridors would be exported (no croprl world
+    trains there yet): its policy.json says one_sided_corridors, signed as an export signs it."""
+    import json
+
+    from croprl.deploy.config import config_sha256
     from croprl.export import export_policy
 
-    onnx_path, _ = export_policy(rec.checkpoint, tmp_path_factory.mktemp("one_sided"), one_sided_corridors=True)
+    onnx_path, json_path = export_policy(rec.checkpoint, tmp_path_factory.mktemp("one_sided"))
+    body = {k: v for k, v in json.loads(json_path.read_text()).items() if k != "config_sha256"}
+    body["one_sided_corridors"] = True
+    json_path.write_text(json.dumps({**body, "config_sha256": config_sha256(body)}))
     return onnx_path
 
 

@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 
 from croprl.deploy import STOP, DeployConfigError, RowFollower, WatchdogConfig
+from croprl.deploy.channels import BOUNDS as CHANNEL_BOUNDS
 from croprl.deploy.channels import ChannelCheck
+from croprl.deploy.coverage import BOUNDS as COVERAGE_BOUNDS
 from croprl.deploy.coverage import CoverageCheck
 from croprl.deploy.ground import BOUNDS as GROUND_BOUNDS
 from croprl.deploy.ground import GroundCheck
@@ -18,7 +20,12 @@ from deploy_support import recording
 
 SPEED = 0.563
 TIMEOUT = 0.3
-BOUNDS = {WatchdogConfig: WATCHDOG_BOUNDS, GroundCheck: GROUND_BOUNDS}
+BOUNDS = {
+    WatchdogConfig: WATCHDOG_BOUNDS,
+    GroundCheck: GROUND_BOUNDS,
+    ChannelCheck: CHANNEL_BOUNDS,
+    CoverageCheck: COVERAGE_BOUNDS,
+}
 
 
 @pytest.fixture(scope="module")
@@ -149,6 +156,13 @@ def test_reset_forgets_the_stamps_a_new_run_starts_from(rec, follower):
         (GroundCheck, "min_returns", 3),  # any three leaves make a plane
         (GroundCheck, "inlier_distance", 0.5),
         (GroundCheck, "hypotheses", 1),
+        (GroundCheck, "hypotheses", 10**400),  # beyond any float: still one line, no OverflowError
+        (CoverageCheck, "min_coverage", 1e-9),  # any one sector would pass for a whole revolution
+        (CoverageCheck, "min_coverage", True),
+        (CoverageCheck, "sectors", 2),
+        (ChannelCheck, "tolerance_deg", 5),  # wider than the channels' spacing: every point matches one
+        (ChannelCheck, "max_unmatched", 0.999),  # another sensor's scan would pass
+        (ChannelCheck, "max_disagreement", 0.999),  # a mis-numbered scan would pass
     ],
 )
 def test_a_setting_out_of_its_bounds_is_refused_naming_them(kind, name, value):
@@ -160,7 +174,7 @@ def test_a_setting_out_of_its_bounds_is_refused_naming_them(kind, name, value):
     assert repr(value) in message and "\n" not in message
 
 
-@pytest.mark.parametrize("kind", [WatchdogConfig, GroundCheck])
+@pytest.mark.parametrize("kind", [WatchdogConfig, GroundCheck, ChannelCheck, CoverageCheck])
 def test_every_setting_takes_the_ends_of_its_bounds(kind):
     for name, bounds in BOUNDS[kind].items():
         for end in (bounds.low, bounds.high):
@@ -186,7 +200,6 @@ def test_silence_of_a_day_stops_at_the_longest_timeout(rec):
         lambda: ChannelCheck(max_unmatched=-0.1),
         lambda: CoverageCheck(min_coverage=math.nan),
         lambda: CoverageCheck(min_coverage=0.0),
-        lambda: CoverageCheck(sectors=2),
     ],
 )
 def test_checks_that_could_not_fail_are_refused(make):

@@ -138,7 +138,7 @@ def test_play_refuses_bad_input(checkpoint, tmp_path, capsys):
         play(junk, tmp_path / "x.gif")
     with pytest.raises(ValueError, match="bad field override"):
         play(checkpoint, tmp_path / "x.gif", field_overrides={"curviness": 1.0}, length=1.0)
-    with pytest.raises(ValueError, match="row length"):
+    with pytest.raises(ValueError, match=r"--length \(m, the row\) must be a finite number in \(0, 100\]"):
         play(checkpoint, tmp_path / "x.gif", length=0.0)
     assert main(["play", str(junk), "--out", str(tmp_path / "x.gif")]) == 2
     assert "croprl play: error:" in capsys.readouterr().err

@@ -60,7 +60,9 @@ def test_eval_errors_name_what_is_wrong(tmp_path, capsys):
     assert main(["eval", "--controller", "autopilot"]) == 2
     assert "unknown controller" in capsys.readouterr().err
     assert main(["eval", "--controller", "geometric", "--length", "0"]) == 2
-    assert "--length must be > 0" in capsys.readouterr().err
+    assert "--length (m, the row) must be a finite number in (0, 10000], got 0.0" in capsys.readouterr().err
+    assert main(["eval", "--controller", "geometric", "--seed", str(2**64)]) == 2  # torch's overflow before
+    assert "--seed must be a whole number in [0, 2**63)" in capsys.readouterr().err
     if not torch.cuda.is_available():
         assert main(["eval", "--controller", "geometric", "--device", "cuda"]) == 2
         assert "no CUDA device" in capsys.readouterr().err

@@ -399,6 +399,12 @@ def test_torch_threads_auto_gives_the_update_the_faster_count_as_the_load_change
         threads.record(count, {1: 1.5, 2: 3.7 if busy else 0.9}[count])
     assert chosen[:2] == [1, 2] and set(chosen[2:15]) - {2} == {1}  # idle: 2, the probes at 1
     assert chosen[-5:].count(1) >= 4  # loaded: 1 within a few updates, the probes at 2
+    # and back: the load goes, and the first probe at 2 that beats 1 switches at once
+    for _ in range(12):
+        count = threads.next()
+        chosen.append(count)
+        threads.record(count, {1: 1.5, 2: 0.9}[count])
+    assert chosen[-12:].count(2) >= 6 and chosen[-6:].count(2) >= 5  # 2 again, but for a probe at 1
     assert UpdateThreads("auto", cores=64).candidates == (1, 8) and UpdateThreads("auto", cores=1).candidates == (1,)
     pinned = UpdateThreads(2, cores=8)
     assert pinned.candidates == (2,) and pinned.rollout == 2 and "set in the config" in pinned.describe()
@@ -409,7 +415,11 @@ def test_torch_threads_auto_gives_the_update_the_faster_count_as_the_load_change
 
 def test_training_is_bit_identical_at_one_and_two_threads_and_logs_the_count(tmp_path, capsys):
     """What lets `auto` re-choose the count mid-run: it changes how fast a run goes, not what it learns."""
-    runs = {count: _train_tiny(tmp_path / str(count), "--set", f"torch_threads={count}") for count in (1, 2)}
+    from croprl._threads import BIT_IDENTICAL_BATCH, UpdateThreads
+
+    # 64 envs x 24 steps: mini-batches of 1536 row-map histories, big enough for PyTorch to use both threads
+    sized = ("--num-envs", "64", "--set", "num_steps_per_env=24", "--set", "actor.hidden_dims=[128]")
+    runs = {count: _train_tiny(tmp_path / str(count), *sized, "--set", f"torch_threads={count}") for count in (1, 2)}
     assert "PyTorch threads 2 (set in the config)" in capsys.readouterr().out
     one, two = (load_checkpoint(runs[c] / "checkpoints" / "latest.pt") for c in (1, 2))
     for key in ("actor_state_dict", "critic_state_dict"):
@@ -421,3 +431,12 @@ def test_training_is_bit_identical_at_one_and_two_threads_and_logs_the_count(tmp
     assert "PyTorch threads auto: the update at 1 or 2" in capsys.readouterr().out
     assert yaml.safe_load((auto / "config.yaml").read_text())["torch_threads"] == "auto"
     assert read_scalars(auto)["Perf/torch_threads"][1] == [1, 2]  # each count measured once first
+    used = yaml.safe_load((auto / "torch_threads.yaml").read_text())
+    assert used == {"setting": "auto", "rollout": 1, "updates_at": {1: 1, 2: 1}}
+    # past the batch where counts stop being bit-identical, auto holds one count: a seed fixes the run
+    with mock.patch("croprl._threads.usable_cores", return_value=2):
+        held, cpu = UpdateThreads.for_run(presets.resolve("paper")), UpdateThreads.for_run(presets.resolve("cpu"))
+    assert held.batch == 4096 * 24 > BIT_IDENTICAL_BATCH and held.candidates == (1,)
+    assert "held for a batch of 98304 samples" in held.describe()
+    assert cpu.batch == 256 * 24 <= BIT_IDENTICAL_BATCH and cpu.candidates == (1, 2)
+    assert UpdateThreads("auto", cores=16, batch=4096 * 24).candidates == (8,)

@@ -71,7 +71,7 @@ def _train(args) -> int:
 def _export(args) -> int:
     from croprl.export import export_policy
 
-    onnx_path, json_path = export_policy(args.policy, args.out, one_sided_corridors=args.one_sided_corridors)
+    onnx_path, json_path = export_policy(args.policy, args.out)
     print(f"wrote {onnx_path} and {json_path}")
     return 0
 
@@ -203,11 +203,6 @@ def build_parser() -> argparse.ArgumentParser:
     export = sub.add_parser("export", help="a trained policy as policy.onnx + policy.json, for croprl.deploy")
     export.add_argument("policy", help="run directory or checkpoint (.pt)")
     export.add_argument("--out", default=None, help="output directory (default: the run's directory)")
-    export.add_argument(
-        "--one-sided-corridors",
-        action="store_true",
-        help="the policy was trained in corridors with plants on one side only: the robot drives there",
-    )
     export.set_defaults(run=_export)
 
     replay = sub.add_parser("replay", help="run an exported policy over a rosbag2 or .pcd recording")

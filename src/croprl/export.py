@@ -81,14 +81,8 @@ def check_finite(actor, checkpoint: str | Path) -> None:
             )
 
 
-def export_policy(
-    run_or_checkpoint: str | Path, out_dir: str | Path | None = None, one_sided_corridors: bool = False
-) -> tuple[Path, Path]:
+def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = None) -> tuple[Path, Path]:
     """Write policy.onnx and policy.json for a run directory or checkpoint; returns their paths.
-
-    `one_sided_corridors`: the exporter's word that the policy was trained in corridors bounded on one
-    side only, so the robot's corridor check lets it drive there (croprl.deploy.corridor); no croprl
-    world trains there, so it is False unless said.
 
     The default output directory is the run directory (or the checkpoint's directory)."""
     loaded = load_policy(run_or_checkpoint)
@@ -131,7 +125,9 @@ def export_policy(
         observation_size=size,
         croprl_version=__version__,
         last_command=loaded.last_command,
-        one_sided_corridors=one_sided_corridors,
+        # no croprl world trains in corridors bounded on one side only: the robot stops there
+        # (croprl.deploy.corridor). A world that does will say so here, from its own tree, never a flag
+        one_sided_corridors=False,
         source={
             "checkpoint": str(loaded.path),
             "preset": loaded.config.get("preset"),

@@ -42,7 +42,7 @@ class CropRowRunner(OnPolicyRunner):
         self.iterations_done = 0
         self.best_score = -float("inf")
         self.launch_time = time.time()
-        self.update_threads = UpdateThreads(cfg["torch_threads"])
+        self.update_threads = UpdateThreads.for_run(cfg)
         torch.set_num_threads(self.update_threads.rollout)
         torch.manual_seed(cfg["seed"] * 1000 + rank)
         log_dir = str(run_dir) if run_dir is not None else None
@@ -222,8 +222,16 @@ class CropRowRunner(OnPolicyRunner):
                 self._last_save = time.time()
 
     def save_policy(self) -> None:
-        """The final actor: policy.pt."""
+        """The final actor: policy.pt; and the thread counts its updates ran at: torch_threads.yaml."""
         if self.writes:
+            import yaml
+
+            from croprl.deploy.atomic import write_text
+
+            summary = self.update_threads.summary()
+            write_text(self.run_dir / "torch_threads.yaml", yaml.safe_dump(summary, sort_keys=False))
+            counts = ", ".join(f"{used} at {count}" for count, used in summary["updates_at"].items())
+            print(f"PPO updates by PyTorch threads: {counts} ({self.run_dir / 'torch_threads.yaml'})", flush=True)
             save_checkpoint(
                 {
                     "actor_state_dict": self.alg.get_policy().state_dict(),

@@ -217,13 +217,14 @@ def write(table: list[dict], config: dict, out_dir: Path, title: str) -> dict[st
 
 def evaluate_from_args(args) -> dict:
     """`croprl eval`: build the controller(s) and the world, run the sweep, write and print the tables."""
+    from croprl.config_spec import SEED, check_value, number, whole
     from croprl.controllers import make_controller
+    from croprl.field import MAX_ROW_LENGTH
     from croprl.world import load_world
 
-    if args.trials < 1:
-        raise ValueError(f"--trials must be >= 1, got {args.trials}")
-    if not args.length > 0:
-        raise ValueError(f"--length must be > 0 m, got {args.length}")
+    check_value("--trials", args.trials, whole(at_least=1))
+    check_value("--length (m, the row)", args.length, number(above=0.0, at_most=MAX_ROW_LENGTH))
+    check_value("--seed", args.seed, SEED)
     if str(args.device).startswith("cuda"):
         import torch
 

@@ -78,7 +78,7 @@ def run(args) -> Path | None:
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))  # whole or the old one kept
-        threads = UpdateThreads(cfg["torch_threads"]).describe()
+        threads = UpdateThreads.for_run(cfg).describe()
         print(
             f"croprl train: preset {cfg['preset']}, {cfg['world']['name']} world, {cfg['env']['num_envs']} envs "
             f"x {world_size} process(es), {cfg['iterations']} iterations, {threads} -> {run_dir}",
@@ -135,6 +135,8 @@ def resume_config(run_dir: Path, args, record: bool = True) -> tuple[dict, Path]
         raise ValueError(f"--resume {run_dir}: no checkpoints/latest.pt or best.pt to resume from")
     payload = load_checkpoint(latest)
     trained = payload.get("config")
+    if not isinstance(trained, dict) and record:
+        print(f"croprl train: warning: {latest} carries no config; config.yaml is not checked against it", flush=True)
     if isinstance(trained, dict):
         trained = upgrade_config(trained, str(latest))
         trained.setdefault("checkpoint_seconds", 120.0)

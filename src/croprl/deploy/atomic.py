@@ -21,8 +21,9 @@ import secrets
 from collections.abc import Iterator
 from pathlib import Path
 
-# the causes that mean "this storage cannot take the write", whichever call reported them
-UNWRITABLE = frozenset({errno.ENOSPC, errno.EROFS, errno.EDQUOT, errno.EFBIG, errno.EACCES, errno.EPERM})
+# the causes that mean "this storage cannot take the write", whichever call reported them (EACCES and
+# EPERM too, but reads raise those as well, so they do not make a line say "write")
+FULL_OR_READ_ONLY = frozenset({errno.ENOSPC, errno.EROFS, errno.EDQUOT, errno.EFBIG})  # no read raises these
 
 
 class WriteError(OSError):
@@ -52,13 +53,15 @@ def failure_line(error: OSError, destination: str | Path | None = None) -> str:
         return str(error)
     path = error.filename or destination or "its output"
     cause = error.strerror or str(error) or type(error).__name__
-    return f"cannot write {path}: {cause}" if error.errno in UNWRITABLE else f"{path}: {cause}"
+    # EACCES and EPERM come from reads too (a world file nobody may read): only storage errors say "write"
+    return f"cannot write {path}: {cause}" if error.errno in FULL_OR_READ_ONLY else f"{path}: {cause}"
 
 
 def _create(target: Path, suffix: str) -> Path:
-    """A new empty file beside `target`: `.NAME.XXXXXXXX.tmp[suffix]`, the pattern a run's start clears
-    after a kill (croprl.runner). os.open with 0o666, unlike mkstemp's 0o600, lets the umask decide, so
-    the result is as readable as any other file the user writes (the robot's node may run as another user)."""
+    """A new empty file beside `target`: `.NAME.XXXXXXXX.tmp[suffix]` (a run's start clears those its
+    checkpoints/ holds after a kill, croprl.runner; elsewhere a kill may leave one). os.open with 0o666,
+    unlike mkstemp's 0o600, lets the umask decide, so the result is as readable as any other file the
+    user writes (the robot's node may run as another user)."""
     target.parent.mkdir(parents=True, exist_ok=True)
     while True:
         path = target.parent / f".{target.name}.{secrets.token_hex(4)}.tmp{suffix}"

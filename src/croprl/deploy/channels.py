@@ -17,6 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from croprl.deploy.config import Bounds
 from croprl.deploy.reasons import FEW_POINTS, NO_POINTS, RING_MISMATCH, SENSOR_MISMATCH, ScanError
 
 __all__ = ["ChannelCheck", "ScanError", "assign_channels", "channel_by_elevation", "policy_points", "returns_of"]
@@ -29,12 +30,17 @@ class ChannelCheck:
     max_unmatched: float = 0.05  # share of returns whose elevation is no channel's: another sensor's scan
 
     def __post_init__(self):
-        if not (isinstance(self.tolerance_deg, int | float) and 0 < self.tolerance_deg <= 5):
-            raise ValueError(f"ChannelCheck.tolerance_deg must be in (0, 5] deg, got {self.tolerance_deg!r}")
-        for name in ("max_disagreement", "max_unmatched"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and 0 <= value < 1):
-                raise ValueError(f"ChannelCheck.{name} must be a share in [0, 1), got {value!r}")
+        for name, bounds in BOUNDS.items():
+            object.__setattr__(self, name, bounds.check(f"ChannelCheck.{name}", getattr(self, name)))
+
+
+BOUNDS = {
+    # a VLP-16's channels are 2 deg apart: a tolerance of half that would give a point to two channels
+    "tolerance_deg": Bounds(0.05, 0.99, "deg"),
+    # past these shares another sensor's or a mis-numbered scan passes for the policy's own
+    "max_disagreement": Bounds(0.0, 0.2),
+    "max_unmatched": Bounds(0.0, 0.25),
+}
 
 
 def returns_of(xyz: np.ndarray) -> np.ndarray:

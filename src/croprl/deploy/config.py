@@ -61,7 +61,10 @@ class Bounds:
         number = None
         if isinstance(value, kind) and not isinstance(value, bool):
             number = int(value) if self.whole else float(value)
-        inside = number is not None and math.isfinite(number) and number <= self.high
+        try:
+            inside = number is not None and math.isfinite(number) and number <= self.high
+        except OverflowError:  # an int beyond any float (10**400): no setting's bound is that far
+            inside = False
         if not (inside and (self.low < number if self.open_low else self.low <= number)):
             what = "a whole number" if self.whole else "a number"
             where = f" in {self}" if math.isfinite(self.low) or math.isfinite(self.high) else " (finite)"
@@ -70,7 +73,7 @@ class Bounds:
         return number
 
 
-MOUNT_HEIGHT = Bounds(0.15, 3.0, "m")  # below 0.15 m the ground check cannot see the ground (ground.LOWEST)
+MOUNT_HEIGHT = Bounds(0.15, 3.0, "m")  # the ground check looks for planes >= ground.LOWEST (0.10 m) below: a margin
 ROW_SPACING = Bounds(0.3, 5.0, "m")  # narrower than the robot's 0.32 m body: no corridor; 5 m: wide orchards
 _TOP = {
     "history": Bounds(1, 100, whole=True),

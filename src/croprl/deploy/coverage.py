@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from croprl.deploy.config import Bounds
+
 SAMPLED = 2048  # returns the sectors are counted on: a real revolution puts hundreds in every sector
 
 
@@ -22,10 +24,15 @@ class CoverageCheck:
     min_coverage: float = 0.75  # share of sectors with a return: a robot may hide a quarter; half a revolution stops
 
     def __post_init__(self):
-        if not (isinstance(self.sectors, int) and not isinstance(self.sectors, bool) and 4 <= self.sectors <= 3600):
-            raise ValueError(f"CoverageCheck.sectors must be a whole number in [4, 3600], got {self.sectors!r}")
-        if not (isinstance(self.min_coverage, int | float) and 0 < self.min_coverage <= 1):
-            raise ValueError(f"CoverageCheck.min_coverage must be a share in (0, 1], got {self.min_coverage!r}")
+        for name, bounds in BOUNDS.items():
+            object.__setattr__(self, name, bounds.check(f"CoverageCheck.{name}", getattr(self, name)))
+
+
+BOUNDS = {
+    "sectors": Bounds(4, 3600, whole=True),
+    # below a quarter of the revolution, a scan cut short by a driver fault passes for a whole one
+    "min_coverage": Bounds(0.25, 1.0),
+}
 
 
 def sectors_filled(xyz: np.ndarray, returns: np.ndarray, sectors: int) -> np.ndarray:

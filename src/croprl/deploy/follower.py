@@ -289,7 +289,7 @@ class RowFollower:
             f"right/left {cells[0]}/{cells[1]} within {check.ahead:g} m ahead, {check.margin * scale:.2f}-"
             f"{check.reach * scale:.2f} m to each side; fewer than {check.min_cells} for more than grace_scans = "
             f"{check.grace_scans}): an outer lane or a missing row, which the policy was not trained for "
-            "(require_both_rows=False for one that was)",
+            "(a policy trained for it says one_sided_corridors in its policy.json)",
         )
 
     def check(self, now: float) -> Command | None:
