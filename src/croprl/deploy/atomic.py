@@ -7,7 +7,7 @@ and its cause. Standard library only: the robot (`croprl replay`) and the simula
 
     with atomic_write("out/sweep.csv", "w", newline="") as handle:    # one file
         csv.writer(handle).writerows(rows)
-    with AtomicFiles() as files:                                       # several, replaced together
+    with AtomicFiles() as files:                                       # several, all synced, then renamed
         files.open("out/policy.onnx").write(model)
         config.write(files.path("out/policy.json"))                    # a writer that wants a path
 """
@@ -84,8 +84,10 @@ class AtomicFiles:
     """Files staged as temporaries beside their targets. On a clean exit each is synced, then each is
     renamed over its target in the order staged (stage last the file that names the others, as
     policy.json names its model by hash); on any exception every temporary is removed and no target
-    changes. An OSError inside the block becomes a `WriteError` naming the target
-    being written: the one whose temporary the error names, else the one staged last."""
+    changes. The renames are one after another, not one atomic step: a rename that fails (or a machine
+    that dies) between two leaves the earlier targets replaced. An OSError inside the block becomes a
+    `WriteError` naming the target being written: the one whose temporary the error names, else the one
+    staged last."""
 
     def __init__(self):
         self._staged: list[tuple[Path, Path]] = []  # (temporary, target)
