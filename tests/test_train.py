@@ -440,3 +440,19 @@ def test_training_is_bit_identical_at_one_and_two_threads_and_logs_the_count(tmp
     assert "held for a batch of 98304 samples" in held.describe()
     assert cpu.batch == 256 * 24 <= BIT_IDENTICAL_BATCH and cpu.candidates == (1, 2)
     assert UpdateThreads("auto", cores=16, batch=4096 * 24).candidates == (8,)
+
+
+def test_a_croprl_checkpoint_loads_in_plain_rsl_rl(tmp_path):
+    """rsl-rl's own OnPolicyRunner.load (its `iter` and `infos` keys) takes croprl's latest.pt as it is."""
+    from rsl_rl.runners import OnPolicyRunner
+
+    from croprl.runner import CropRowRunner
+
+    cfg = _tiny_config()
+    trained = CropRowRunner(cfg, tmp_path)
+    trained.learn_until(2)
+    fresh = CropRowRunner(cfg, None)
+    assert OnPolicyRunner.load(fresh, str(tmp_path / "checkpoints" / "latest.pt")) is None
+    assert fresh.current_learning_iteration == 2
+    for name, weights in trained.alg.get_policy().state_dict().items():
+        assert torch.equal(weights, fresh.alg.get_policy().state_dict()[name]), name

@@ -209,6 +209,9 @@ class CropRowRunner(OnPolicyRunner):
         return {
             **self.alg.save(),
             "iteration": self.iterations_done,
+            # what plain rsl-rl's OnPolicyRunner.load reads: a croprl checkpoint loads there as its own would
+            "iter": self.iterations_done,
+            "infos": None,
             "best_score": self.best_score,
             "env_steps": self.logger.tot_timesteps,
             "train_time_s": self.logger.tot_time,
