@@ -12,7 +12,7 @@
    rate the centre line asks for there (speed x curvature).
 3. **Plants and rows:** the same field with 0.15, 0.25 and 0.35 m plants and 0.60 to 0.90 m rows.
 4. `--mirror-average`: parts 1 and 2 again for the actor averaged with its own mirror image,
-   (a(o) - a(mirror o)) / 2 (`croprl.symmetry.mirror_actor_input`): left and right bends then drive alike.
+   (a(o) - a(mirror o)) / 2 (`croprl.learn.symmetry.mirror_actor_input`): left and right bends then drive alike.
 
 Every trial starts as SPEC.md's evaluation does; `--seed` draws the fields and starts.
 """
@@ -27,10 +27,10 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from croprl.controllers.policy import load_policy
-from croprl.evaluation import evaluate_fields
+from croprl.evaluate.protocol import evaluate_fields
+from croprl.learn.symmetry import mirror_actor_input
+from croprl.policy.controller import load_policy
 from croprl.ranges import as_pair
-from croprl.symmetry import mirror_actor_input
 from croprl.world import load_world
 
 

@@ -9,15 +9,17 @@ rings, 30 m range, 128-sided prisms with caps, leaf quads and ground). The test 
 import numpy as np
 import torch
 
-from croprl import field as F
-from croprl.embree_reference import EmbreeScene, field_triangles
-from croprl.lidar import Lidar, LidarConfig, ray_directions
+from croprl.sim import field as F
+from croprl.sim.embree_reference import EmbreeScene, field_triangles
+from croprl.sim.lidar import Lidar, ray_directions
+from croprl.world.field import FieldConfig
+from croprl.world.lidar import LidarConfig
 
 cfg = LidarConfig(max_range=30.0, rings=tuple(range(16)), range_noise_std=0.0, dropout_prob=0.0)
 lidar = Lidar(cfg)
 hits = agree = 0
-fields = (F.FieldConfig(amplitude=0.0), F.FieldConfig(), F.FieldConfig(frequency=2.6, gap_prob=0.1),
-          F.FieldConfig(height_min=0.3, height_max=0.6, row_spacing=0.76))  # fmt: skip
+fields = (FieldConfig(amplitude=0.0), FieldConfig(), FieldConfig(frequency=2.6, gap_prob=0.1),
+          FieldConfig(height_min=0.3, height_max=0.6, row_spacing=0.76))  # fmt: skip
 for field_cfg in fields:
     g = torch.Generator().manual_seed(3)
     params = F.sample_params([field_cfg], torch.arange(1), g)

@@ -24,12 +24,12 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from croprl import field as F
 from croprl.controllers import make_controller
-from croprl.controllers.policy import load_policy
-from croprl.evaluation import evaluate
-from croprl.perception import Perception
+from croprl.evaluate.protocol import evaluate
+from croprl.policy.controller import load_policy
 from croprl.policy_io import actor_input
+from croprl.sim import field as F
+from croprl.sim.perception import Perception
 from croprl.world import load_world
 
 OFFSETS = np.linspace(-0.2, 0.2, 9)  # m

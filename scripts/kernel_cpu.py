@@ -1,7 +1,7 @@
 """CPU time of the LiDAR kernel for the bench's 1024 scans, this tree against another checkout's.
 
     .venv/bin/python scripts/kernel_cpu.py                 # this tree only
-    .venv/bin/python scripts/kernel_cpu.py --against DIR   # also DIR's croprl.lidar, same scans
+    .venv/bin/python scripts/kernel_cpu.py --against DIR   # also DIR's croprl.sim.lidar, same scans
     .venv/bin/python scripts/kernel_cpu.py --tilt-deg 4 -3 # also this tree's scans, every sensor
                                                            # rolled 4 deg and pitched -3 deg
 
@@ -21,14 +21,14 @@ from pathlib import Path
 
 import torch
 
-from croprl import lidar
-from croprl.bench import BENCH_FIELDS, row_following_actions
-from croprl.env import CropRowEnv
-from croprl.lidar.pattern import tilt_matrices
+from croprl.sim import lidar
+from croprl.sim.bench import BENCH_FIELDS, row_following_actions
+from croprl.sim.env import CropRowEnv
+from croprl.sim.lidar.pattern import tilt_matrices
 
 
 def load_lidar(checkout: Path):
-    """DIR's croprl.lidar (a module or a package) on DIR's own croprl: its kernels compile against
+    """DIR's croprl.sim.lidar (a module or a package) on DIR's own croprl: its kernels compile against
     its own field, hashing and rowmap, whatever this tree has changed in them."""
 
     def ours(name: str) -> bool:
@@ -39,7 +39,7 @@ def load_lidar(checkout: Path):
         del sys.modules[name]
     sys.path.insert(0, str(checkout / "src"))
     try:
-        return importlib.import_module("croprl.lidar")
+        return importlib.import_module("croprl.sim.lidar")
     finally:
         sys.path.remove(str(checkout / "src"))
         for name in [name for name in sys.modules if ours(name)]:

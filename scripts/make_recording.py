@@ -2,7 +2,7 @@
 
     .venv/bin/python scripts/make_recording.py OUT    # OUT/policy.onnx + .json, OUT/bag/, OUT/expected.csv
 
-An untrained policy (croprl.sim2robot.random_policy: nothing to train, a few seconds) drives the
+An untrained policy (croprl.learn.random_policy: nothing to train, a few seconds) drives the
 simulator down a straight row; its scans are recorded as a rosbag2 in the Velodyne layout, all 16
 rings (croprl.sim2robot.parity.record_sim), and what it commanded in the simulator is written beside
 them, so that a robot install's `croprl replay` can be held to it (scripts/check_replay.py).
@@ -12,9 +12,9 @@ import csv
 import sys
 from pathlib import Path
 
-from croprl.export import export_policy
+from croprl.learn.export import export_policy
+from croprl.learn.random_policy import small_checkpoint
 from croprl.sim2robot.parity import record_sim
-from croprl.sim2robot.random_policy import small_checkpoint
 
 SCANS = 20  # 2 s of driving; this seed's policy keeps to the straight row for 28
 

@@ -2,7 +2,7 @@
 
     PYTHONPATH=src .venv/bin/python scripts/measure_robot_checks.py [--envs 128] [--seeds 2]
 
-Full 16-ring VLP-16 revolutions are cast (croprl.lidar, all rings, as croprl.sim2robot.parity records
+Full 16-ring VLP-16 revolutions are cast (croprl.sim.lidar, all rings, as croprl.sim2robot.parity records
 them) at the simulator's start poses, training (anywhere along the row) and evaluation (the row's
 start), in both built-in worlds, on the field the worlds train on and on sparse, gappy fields
 (gap_prob up to 0.25, plant_spacing up to 0.35 m, rows 0.55-0.9 m apart). Each scan goes through
@@ -27,14 +27,14 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from croprl import field as F
 from croprl.deploy.channels import assign_channels, policy_points
 from croprl.deploy.coverage import sectors_filled
 from croprl.deploy.ground import measure_ground
 from croprl.deploy.watchdog import WatchdogConfig
-from croprl.env import CropRowEnv, EnvConfig
-from croprl.lidar import Lidar
 from croprl.rowmap import row_map
+from croprl.sim import field as F
+from croprl.sim.env import CropRowEnv, EnvConfig
+from croprl.sim.lidar import Lidar
 from croprl.world import make_world
 
 SPARSE = {"gap_prob": 0.25, "plant_spacing": 0.35}  # the sparsest field asked for; rows 0.55 and 0.9 m

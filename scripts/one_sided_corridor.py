@@ -31,13 +31,13 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
-from croprl import field as F
-from croprl.controllers.policy import load_policy
 from croprl.deploy.corridor import CorridorBounds, CorridorCheck
 from croprl.deploy.watchdog import WatchdogConfig
-from croprl.env import CropRowEnv, EnvConfig
+from croprl.policy.controller import load_policy
 from croprl.policy_io import FrameHistory, actor_input
 from croprl.rowmap import row_map
+from croprl.sim import field as F
+from croprl.sim.env import CropRowEnv, EnvConfig
 from croprl.world import make_world
 
 POLICIES = ("report/policy.pt", "report/policy_robust.pt")

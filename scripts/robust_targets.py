@@ -3,7 +3,7 @@
     python scripts/robust_targets.py [--policy report/policy_robust.pt] [--baseline report/policy.pt]
                                      [--out eval/robust_targets] [--skip mujoco] [--trials 15]
 
-Each part is one sweep (15 trials x 100 m per field, seed 0, the batched engine unless it says
+Each part is one sweep (15 trials x 100 m per field, seed 0, the kinematic physics unless it says
 MuJoCo) and is saved to <out>/<part>.json as it finishes, so a rerun reuses what is there (delete a
 file to measure it again). At the end every target is printed as PASS or FAIL with its numbers, and
 <out>/targets.md holds the table:
@@ -28,8 +28,8 @@ from dataclasses import replace
 from pathlib import Path
 
 from croprl.controllers import make_controller
-from croprl.controllers.policy import load_policy
-from croprl.sweep import run_sweep, table3_fields
+from croprl.evaluate.sweep import run_sweep, table3_fields
+from croprl.policy.controller import load_policy
 from croprl.world import load_world
 
 HELD_OUT = {  # issue 13's named held-out fields, on the default field
@@ -46,7 +46,7 @@ def successes(result: dict) -> dict[str, int]:
     return {name: int(sum(bool(ok) for ok in r["trials"]["success"])) for name, r in result.items()}
 
 
-def measure(out: Path, part: str, controller_fn, world_name: str, fields: dict, trials: int, engine="batched",
+def measure(out: Path, part: str, controller_fn, world_name: str, fields: dict, trials: int, physics="kinematic",
             length: float = 100.0):
     path = out / f"{part}.json"
     if path.is_file():
@@ -55,12 +55,12 @@ def measure(out: Path, part: str, controller_fn, world_name: str, fields: dict, 
     world = load_world(world_name)
     fields = {name: replace(world.field, **changes) for name, changes in fields.items()}
     controller, history, observation = controller_fn(world)
-    print(f"{part}: {world.name} world, {engine} engine, {len(fields)} fields x {trials} trials x {length:g} m",
+    print(f"{part}: {world.name} world, {physics} physics, {len(fields)} fields x {trials} trials x {length:g} m",
           flush=True)
     start = time.time()
-    sweep = run_sweep({part: controller}, world, fields, trials, length, 0, history, observation, engine)
+    sweep = run_sweep({part: controller}, world, fields, trials, length, 0, history, observation, physics)
     counts = successes(sweep["results"][part])
-    record = {"part": part, "world": world.name, "engine": engine, "trials": trials, "length": length,
+    record = {"part": part, "world": world.name, "physics": physics, "trials": trials, "length": length,
               "successes": counts, "seconds": time.time() - start}
     path.write_text(json.dumps(record, indent=2))
     return record
@@ -90,8 +90,8 @@ def main(argv=None) -> int:
 
     everywhere = {**table3, **HELD_OUT}
 
-    def part(name, controller_fn, world, fields, engine="batched"):
-        return measure(out, name, controller_fn, world, fields, n, engine, args.length)
+    def part(name, controller_fn, world, fields, physics="kinematic"):
+        return measure(out, name, controller_fn, world, fields, n, physics, args.length)
 
     parts = {
         "default_mean": part("default_mean", policy_fn(False), "default", everywhere),

@@ -6,7 +6,7 @@ A run keeps snapshots when its config's snapshot_interval > 0 (the robust preset
 iterations), each stamped with the wall time since launch (its periodic evaluation included; checking
 snapshots here costs the run nothing). Each snapshot drives the ten Table 3 fields of the default
 world with mean actions, the same fields and starts for all; the JSON holds every point, and
-`croprl report` draws it (croprl.curves.plot_time_to_quality) when it sits beside the robust policy.
+`croprl report` draws it (croprl.report.curves.plot_time_to_quality) when it sits beside the robust policy.
 """
 
 from __future__ import annotations
@@ -17,10 +17,10 @@ import sys
 import time
 from pathlib import Path
 
-from croprl.checkpoint import load_checkpoint
-from croprl.controllers.policy import PolicyController
-from croprl.run_config import build_actor, upgrade_config
-from croprl.sweep import run_sweep, table3_fields
+from croprl.evaluate.sweep import run_sweep, table3_fields
+from croprl.policy.checkpoint import load_checkpoint
+from croprl.policy.controller import PolicyController
+from croprl.policy.run_config import build_actor, upgrade_config
 from croprl.world import load_world
 
 

@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import sys
 
-from croprl.checkpoint import load_checkpoint, save_checkpoint
-from croprl.run_config import upgrade_config
+from croprl.policy.checkpoint import load_checkpoint, save_checkpoint
+from croprl.policy.run_config import upgrade_config
 
 
 def main(paths: list[str]) -> int:

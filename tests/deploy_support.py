@@ -37,9 +37,9 @@ class Recording:
 def recording(tmp_path_factory) -> Recording:
     if "recording" not in _made:
         from croprl.deploy.recordings import read_scans
-        from croprl.export import export_policy
+        from croprl.learn.export import export_policy
+        from croprl.learn.random_policy import small_checkpoint
         from croprl.sim2robot.parity import record_sim
-        from croprl.sim2robot.random_policy import small_checkpoint
 
         root = tmp_path_factory.mktemp("deploy")
         checkpoint = small_checkpoint(root / "policy.pt", seed=3, field={"amplitude": 0.0, "frequency": 1.8})
@@ -113,8 +113,8 @@ def simulated_scans(mount_height: float = MOUNT, count: int = 4, seed: int = 0, 
 
     import torch
 
-    from croprl.env import CropRowEnv, EnvConfig
-    from croprl.lidar import Lidar
+    from croprl.sim.env import CropRowEnv, EnvConfig
+    from croprl.sim.lidar import Lidar
     from croprl.world import make_world
 
     base = make_world(world, amplitude=0.0, **field)

@@ -8,7 +8,7 @@ import torch
 
 from croprl.controllers import Controller, Observation, make_controller
 from croprl.controllers.geometric import GeometricConfig, GeometricRowFollower
-from croprl.evaluation import evaluate_fields
+from croprl.evaluate.protocol import evaluate_fields
 from croprl.world import make_world
 
 RINGS_DEG = (-3.0, -1.0, 1.0, 3.0)  # the middle four VLP-16 rings
@@ -126,8 +126,8 @@ def test_drives_straight_rows_and_gaps_in_the_default_world():
 
 
 def test_a_scan_cast_only_as_far_as_the_controller_reads_is_the_same_where_it_reads():
-    from croprl.env import CropRowEnv, EnvConfig
-    from croprl.evaluation import _sensor_for
+    from croprl.evaluate.protocol import _sensor_for
+    from croprl.sim.env import CropRowEnv, EnvConfig
 
     world = make_world("default")
     controller = make_controller("geometric", world)

@@ -5,12 +5,13 @@ from __future__ import annotations
 import pytest
 import torch
 
-from croprl import field as F
-from croprl import robot as R
-from croprl.curriculum import blend, level_at
-from croprl.env import CropRowEnv
-from croprl.presets import resolve
+from croprl.learn.curriculum import blend, level_at
+from croprl.learn.presets import resolve
+from croprl.sim import field as F
+from croprl.sim.env import CropRowEnv
 from croprl.world import make_world
+from croprl.world.field import FieldConfig
+from croprl.world.robot import LAG
 
 
 def test_level_zero_is_the_start_world_and_level_one_the_full_distribution():
@@ -52,7 +53,7 @@ def test_the_env_draws_new_episodes_from_the_curriculums_world():
     env.set_distribution(blend(make_world("default"), full, 0.0))
     env.reset()
     assert (env.params[:, F.ROW_SPACING] == 0.70).all() and (env.params[:, F.FREQUENCY] == 1.8).all()
-    assert (env.robots[:, R.LAG] == 0.15).all()
+    assert (env.robots[:, LAG] == 0.15).all()
     with pytest.raises(ValueError, match="leaves_per_plant"):
         env.set_distribution(make_world("default", leaves_per_plant=9))
 
@@ -85,7 +86,7 @@ def test_growth_stages_are_ranges_of_plant_height_and_leaf_size_per_field():
     assert (params[:, F.HEIGHT_MIN] <= params[:, F.HEIGHT_MAX]).all()
     assert params[:, F.LEAF_REACH_MAX].std() > 0.03
     with pytest.raises(ValueError, match="height_min"):
-        F.FieldConfig(height_min=(0.5, 1.5), height_max=(1.2, 2.0))
+        FieldConfig(height_min=(0.5, 1.5), height_max=(1.2, 2.0))
 
 
 def test_a_curriculum_run_logs_its_level_and_its_snapshots_give_a_time_to_quality_curve(tmp_path):
@@ -94,7 +95,7 @@ def test_a_curriculum_run_logs_its_level_and_its_snapshots_give_a_time_to_qualit
     from pathlib import Path
 
     from croprl.cli import main
-    from croprl.curves import plot_time_to_quality, read_scalars
+    from croprl.report.curves import plot_time_to_quality, read_scalars
 
     tiny = ["--num-envs", "8", "--set", "num_steps_per_env=8", "--set", "eval.interval=2", "--set", "eval.trials=2",
             "--set", "eval.length=3.0", "--set", "actor.hidden_dims=[32]", "--set", "critic.hidden_dims=[32]",

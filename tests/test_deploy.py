@@ -54,9 +54,9 @@ def test_a_policy_in_units_of_the_row_spacing_drives_at_its_fields_spacing(tmp_p
     """A policy whose row maps are in units of the row spacing, on 0.85 m rows: told the field's
     spacing, the robot's replay makes the simulator's maps and commands; not told it, the follower
     is refused at start, naming the setting."""
-    from croprl.export import export_policy
+    from croprl.learn.export import export_policy
+    from croprl.learn.random_policy import small_checkpoint
     from croprl.sim2robot.parity import record_sim
-    from croprl.sim2robot.random_policy import small_checkpoint
 
     checkpoint = small_checkpoint(
         tmp_path / "policy.pt", seed=3, field={"amplitude": 0.0, "row_spacing": 0.85},

@@ -37,7 +37,7 @@ def trained_one_sided(rec, tmp_path_factory):
     import json
 
     from croprl.deploy.config import config_sha256
-    from croprl.export import export_policy
+    from croprl.learn.export import export_policy
 
     onnx_path, json_path = export_policy(rec.checkpoint, tmp_path_factory.mktemp("one_sided"))
     body = {k: v for k, v in json.loads(json_path.read_text()).items() if k != "config_sha256"}
@@ -51,9 +51,9 @@ def scans_along(shift: float, count: int = SCANS, seed: int = 0, **field):
     apart, the robot `shift` row spacings to the left of the rows' centre line: (count, P, 3), ring (P,)."""
     import torch
 
-    from croprl import field as F
-    from croprl.env import CropRowEnv, EnvConfig
-    from croprl.lidar import Lidar
+    from croprl.sim import field as F
+    from croprl.sim.env import CropRowEnv, EnvConfig
+    from croprl.sim.lidar import Lidar
     from croprl.world import make_world
 
     world = make_world("default", amplitude=0.0, **field)

@@ -38,9 +38,9 @@ def recording(tmp_path_factory):
     pytest.importorskip("rclpy", reason="the ros2 extra (community rclpy wheels) is not installed")
     if not _namespace_available():
         pytest.skip("unshare -rn (user + network namespace) is not permitted here")
-    from croprl.export import export_policy
+    from croprl.learn.export import export_policy
+    from croprl.learn.random_policy import small_checkpoint
     from croprl.sim2robot.parity import record_sim
-    from croprl.sim2robot.random_policy import small_checkpoint
 
     root = tmp_path_factory.mktemp("ros2")
     checkpoint = small_checkpoint(root / "policy.pt", seed=3, field={"amplitude": 0.0, "frequency": 1.8})
@@ -101,8 +101,8 @@ def test_node_publishes_what_rowfollower_computes(recording):
 @pytest.fixture(scope="module")
 def policy(tmp_path_factory):
     pytest.importorskip("rclpy", reason="the ros2 extra (community rclpy wheels) is not installed")
-    from croprl.export import export_policy
-    from croprl.sim2robot.random_policy import small_checkpoint
+    from croprl.learn.export import export_policy
+    from croprl.learn.random_policy import small_checkpoint
 
     root = tmp_path_factory.mktemp("node-parameters")
     onnx_path, _ = export_policy(small_checkpoint(root / "policy.pt", seed=3), root / "export")

@@ -68,9 +68,9 @@ DISKS = ["full, simulated", "read-only, simulated", "full, tmpfs", "read-only, t
 @pytest.fixture(scope="module")
 def inputs(tmp_path_factory):
     """A small policy, its export and a three-scan recording of it: what the commands read."""
-    from croprl.export import export_policy
+    from croprl.learn.export import export_policy
+    from croprl.learn.random_policy import small_checkpoint
     from croprl.sim2robot.parity import record_sim
-    from croprl.sim2robot.random_policy import small_checkpoint
 
     root = tmp_path_factory.mktemp("inputs")
     checkpoint = small_checkpoint(root / "policy.pt", seed=3, field={"amplitude": 0.0, "frequency": 1.8})
@@ -152,7 +152,7 @@ def test_a_write_lands_whole_with_the_permissions_of_any_other_file(tmp_path):
 
 @pytest.mark.parametrize("failure", ["the later sweep fails", "the disk fills during the later sweep"])
 def test_eval_keeps_each_finished_sweep_when_a_later_one_fails(inputs, tmp_path, monkeypatch, capsys, failure):
-    from croprl import evaluation
+    from croprl.evaluate import protocol as evaluation
 
     evaluate_fields, calls = evaluation.evaluate_fields, []
 

@@ -13,12 +13,13 @@ import pytest
 import torch
 from rsl_rl.env import VecEnv
 
-from croprl import field as F
-from croprl.env import CropRowEnv, EnvConfig
+from croprl.sim import field as F
+from croprl.sim.env import CropRowEnv, EnvConfig
 from croprl.world import RewardConfig, make_world
+from croprl.world.field import FieldConfig
 
 TAU = 3
-STRAIGHT = F.FieldConfig(amplitude=0.0, leaves_per_plant=0)
+STRAIGHT = FieldConfig(amplitude=0.0, leaves_per_plant=0)
 
 
 def make_env(num_envs: int = 4, episode: dict | None = None, **overrides) -> CropRowEnv:
@@ -287,7 +288,7 @@ def test_training_starts_are_within_the_configured_spread():
 
 def test_eval_starts_at_the_row_start():
     """Evaluation starts at x = 0, lateral offset within 0.05 m and heading within 5 deg of the tangent."""
-    for fld in (F.FieldConfig(amplitude=0.0, row_length=3.0), F.FieldConfig(row_length=3.0)):
+    for fld in (FieldConfig(amplitude=0.0, row_length=3.0), FieldConfig(row_length=3.0)):
         env = make_env(16, mode="eval", fields=(fld,))
         x, y, yaw = env.pose.unbind(-1)
         a, f = env.params[:, F.AMPLITUDE], env.params[:, F.FREQUENCY]
@@ -302,8 +303,8 @@ def test_eval_runs_to_success_and_finished_robots_stay_put():
     (success); a finished robot stays finished, its pose frozen and its reward 0, while the others go on.
     extras carry each step's poses and raw scans (NaN for finished robots)."""
     fields = (
-        F.FieldConfig(amplitude=0.0, row_length=2.0, leaves_per_plant=0),
-        F.FieldConfig(amplitude=0.0, row_length=3.0, leaves_per_plant=0),
+        FieldConfig(amplitude=0.0, row_length=2.0, leaves_per_plant=0),
+        FieldConfig(amplitude=0.0, row_length=3.0, leaves_per_plant=0),
     )
     env = make_env(4, mode="eval", fields=fields, episode={"eval_heading_deg": 0.0})
     length = env.params[:, F.ROW_LENGTH]
@@ -332,7 +333,7 @@ def test_eval_runs_to_success_and_finished_robots_stay_put():
 
 def test_eval_collision_is_a_failure():
     """In evaluation a collision finishes the robot without success."""
-    env = make_env(2, mode="eval", fields=(F.FieldConfig(amplitude=0.0, row_length=20.0, leaves_per_plant=0),))
+    env = make_env(2, mode="eval", fields=(FieldConfig(amplitude=0.0, row_length=20.0, leaves_per_plant=0),))
     for _ in range(40):
         _, _, dones, extras = env.step(torch.ones(2, 1))
         if dones.all():
@@ -386,7 +387,7 @@ def test_invalid_env_config_raises_naming_the_field(kwargs, name):
 
 
 def test_a_step_holds_pytorch_to_one_thread_and_gives_the_callers_setting_back():
-    from croprl._threads import torch_threads
+    from croprl.sim.threads import torch_threads
 
     env = CropRowEnv(num_envs=2, seed=0)
     with torch_threads(2):

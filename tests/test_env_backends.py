@@ -3,12 +3,12 @@ exactly like the env on the Numba kernel."""
 
 import torch
 
-from croprl import field as F
-from croprl.env import CropRowEnv
+from croprl.sim.env import CropRowEnv
+from croprl.world.field import FieldConfig
 
 
 def test_torch_lidar_backend_gives_the_same_rollout():
-    fields = (F.FieldConfig(amplitude=0.0), F.FieldConfig(frequency=2.6))
+    fields = (FieldConfig(amplitude=0.0), FieldConfig(frequency=2.6))
     numba_env = CropRowEnv(num_envs=4, fields=fields, seed=7, lidar_backend="numba")
     torch_env = CropRowEnv(num_envs=4, fields=fields, seed=7, lidar_backend="torch")
     g = torch.Generator().manual_seed(0)

@@ -13,10 +13,10 @@ from tensordict import TensorDict
 
 from croprl import __version__
 from croprl.cli import main
-from croprl.controllers.policy import load_policy
 from croprl.deploy.config import DeployConfig, sha256_of
-from croprl.export import export_onnx
-from croprl.sim2robot.random_policy import small_checkpoint
+from croprl.learn.export import export_onnx
+from croprl.learn.random_policy import small_checkpoint
+from croprl.policy.controller import load_policy
 
 
 @pytest.fixture(scope="module")
@@ -115,7 +115,7 @@ def test_a_failed_export_over_a_working_one_leaves_the_old_pair_working(exported
 
 @pytest.mark.parametrize("bad", [float("nan"), float("inf")])
 def test_export_refuses_a_checkpoint_whose_weights_are_not_finite(tmp_path, capsys, bad):
-    from croprl.checkpoint import load_checkpoint, save_checkpoint
+    from croprl.policy.checkpoint import load_checkpoint, save_checkpoint
 
     checkpoint = small_checkpoint(tmp_path / "diverged.pt", seed=1)
     payload = load_checkpoint(checkpoint)

@@ -13,15 +13,16 @@ import numpy as np
 import pytest
 import torch
 
-from croprl import field as F
+from croprl.sim import field as F
+from croprl.world.field import FieldConfig
 
 
-def params_of(*cfgs: F.FieldConfig, seed: int = 0) -> torch.Tensor:
+def params_of(*cfgs: FieldConfig, seed: int = 0) -> torch.Tensor:
     """One parameter row per config (environment e uses cfgs[e])."""
     return F.sample_params(list(cfgs), torch.arange(len(cfgs)), torch.Generator().manual_seed(seed))
 
 
-def plants(cfg: F.FieldConfig, seed: int, rows, index) -> dict:
+def plants(cfg: FieldConfig, seed: int, rows, index) -> dict:
     """Plants `index` of rows `rows` of one field, as (1, R, K) tensors."""
     rows_t = torch.as_tensor(list(rows), dtype=torch.int64).view(1, -1)
     index_t = torch.as_tensor(list(index), dtype=torch.int64).view(1, 1, -1).expand(1, rows_t.shape[1], -1)
@@ -35,7 +36,7 @@ def plants(cfg: F.FieldConfig, seed: int, rows, index) -> dict:
 
 def test_same_seed_gives_identical_plants():
     """Two independent generations of the same field (same parameters, same seed) agree exactly."""
-    cfg = F.FieldConfig()
+    cfg = FieldConfig()
     a = F.plants_in_box(params_of(cfg), torch.tensor([1234]), 0.0, 20.0)
     b = F.plants_in_box(params_of(cfg), torch.tensor([1234]), 0.0, 20.0)
     for name in ("x", "y", "radius", "height", "leaf_corners"):
@@ -45,7 +46,7 @@ def test_same_seed_gives_identical_plants():
 
 def test_a_window_is_the_same_plants_as_part_of_a_larger_window():
     """Plants do not depend on which other plants were asked for: a sub-window is a subset."""
-    cfg = F.FieldConfig()
+    cfg = FieldConfig()
     small = plants(cfg, 99, range(-3, 3), range(100, 110))
     large = plants(cfg, 99, range(-3, 3), range(90, 130))
     for name in ("x", "y", "radius", "height", "present"):
@@ -54,7 +55,7 @@ def test_a_window_is_the_same_plants_as_part_of_a_larger_window():
 
 def test_different_seeds_give_different_plants():
     """Changing the seed moves every plant (jitter) and changes radii and heights."""
-    cfg = F.FieldConfig()
+    cfg = FieldConfig()
     a = F.plants_in_box(params_of(cfg), torch.tensor([1]), 0.0, 10.0)
     b = F.plants_in_box(params_of(cfg), torch.tensor([2]), 0.0, 10.0)
     assert a["x"].shape == b["x"].shape
@@ -68,7 +69,7 @@ def test_numba_scalar_plants_equal_batched_torch_plants():
 
     Hash-derived numbers must be bit-identical. Positions that pass through sin/cos are compared to
     1e-15 m: libm and PyTorch's vectorized trig may differ by one ulp on some CPUs."""
-    cfgs = [F.FieldConfig(), F.FieldConfig(amplitude=0.0, gap_prob=0.3, leaves_per_plant=3)]
+    cfgs = [FieldConfig(), FieldConfig(amplitude=0.0, gap_prob=0.3, leaves_per_plant=3)]
     params = params_of(*cfgs, seed=5)
     seeds = torch.tensor([2**61 + 12345, 7])
     rows = torch.arange(-3, 3).view(1, -1).expand(2, -1)
@@ -105,7 +106,7 @@ def test_numba_scalar_plants_equal_batched_torch_plants():
 
 def test_rows_sit_on_parallel_copies_of_the_centre_line():
     """With jitter 0 a plant of row j is exactly at x = i * spacing, y = (j + 0.5) row_spacing + A sin(f x)."""
-    cfg = F.FieldConfig(jitter=0.0, amplitude=0.2, frequency=1.8, row_spacing=0.76, plant_spacing=0.2)
+    cfg = FieldConfig(jitter=0.0, amplitude=0.2, frequency=1.8, row_spacing=0.76, plant_spacing=0.2)
     p = plants(cfg, 3, range(-3, 3), range(0, 200))
     x = p["x"][0]
     rows = torch.arange(-3, 3, dtype=torch.float64).view(-1, 1)
@@ -120,7 +121,7 @@ def test_rows_sit_on_parallel_copies_of_the_centre_line():
 
 def test_jitter_stays_within_bounds():
     """Plants are jittered by U(-jitter, jitter) in x and y around the nominal position."""
-    cfg = F.FieldConfig(jitter=0.02)
+    cfg = FieldConfig(jitter=0.02)
     p = plants(cfg, 8, range(-3, 3), range(0, 400))
     dx = p["x"][0] - torch.arange(400) * 0.25
     c = 0.2 * torch.sin(1.8 * p["x"][0])
@@ -131,7 +132,7 @@ def test_jitter_stays_within_bounds():
 
 def test_plants_exist_only_along_the_row():
     """A plant is present iff 0 <= i * plant_spacing <= row_length (no plants before x = 0 or past the end)."""
-    cfg = F.FieldConfig(row_length=10.0)
+    cfg = FieldConfig(row_length=10.0)
     index = list(range(-5, 46))
     p = plants(cfg, 4, range(-3, 3), index)
     x_nominal = torch.tensor(index) * 0.25
@@ -144,7 +145,7 @@ def test_plants_exist_only_along_the_row():
 
 def test_a_one_kilometre_row_is_generated_on_demand():
     """Plants near x = 1000 m (index 4000) exist without generating the 4000 before them; the row ends there."""
-    cfg = F.FieldConfig(row_length=1000.0)
+    cfg = FieldConfig(row_length=1000.0)
     p = plants(cfg, 5, range(-3, 3), range(3990, 4005))
     present = p["present"][0]
     assert present[:, :11].all() and not present[:, 11:].any()  # index 4000 is x = 1000 m exactly
@@ -152,24 +153,24 @@ def test_a_one_kilometre_row_is_generated_on_demand():
     box = F.plants_in_box(params_of(cfg), torch.tensor([5]), 995.0, 1005.0)
     assert box["x"].numel() == 6 * 21 and box["x"].min() > 994.9 and box["x"].max() < 1000.03
     # a 1 km field and a 100 m field share their plants where both have them
-    short = plants(F.FieldConfig(row_length=100.0), 5, range(-3, 3), range(0, 50))
+    short = plants(FieldConfig(row_length=100.0), 5, range(-3, 3), range(0, 50))
     long = plants(cfg, 5, range(-3, 3), range(0, 50))
     assert torch.equal(short["x"], long["x"]) and torch.equal(short["y"], long["y"])
 
 
 def test_gap_prob_removes_about_that_fraction():
     """With gap_prob = 0.3 about 30 % of the plants are missing (12006 plants: 3 sigma is 1.3 %)."""
-    cfg = F.FieldConfig(gap_prob=0.3, leaves_per_plant=0, row_length=500.0)
+    cfg = FieldConfig(gap_prob=0.3, leaves_per_plant=0, row_length=500.0)
     p = plants(cfg, 6, range(-3, 3), range(0, 2001))
     missing = 1.0 - p["present"].double().mean().item()
     assert abs(missing - 0.3) < 0.02
-    assert plants(F.FieldConfig(gap_prob=0.0), 6, range(-3, 3), range(0, 401))["present"].all()
-    assert not plants(F.FieldConfig(gap_prob=1.0), 6, range(-3, 3), range(0, 401))["present"].any()
+    assert plants(FieldConfig(gap_prob=0.0), 6, range(-3, 3), range(0, 401))["present"].all()
+    assert not plants(FieldConfig(gap_prob=1.0), 6, range(-3, 3), range(0, 401))["present"].any()
 
 
 def test_stalk_radius_and_height_within_their_ranges():
     """Radius ~ U(r_min, r_max) and height ~ U(h_min, h_max), per plant."""
-    p = plants(F.FieldConfig(), 7, range(-3, 3), range(0, 400))
+    p = plants(FieldConfig(), 7, range(-3, 3), range(0, 400))
     assert p["radius"].min() >= 0.010 and p["radius"].max() <= 0.020
     assert p["height"].min() >= 1.0 and p["height"].max() <= 2.0
     assert p["radius"].std() > 0.002 and p["height"].std() > 0.2
@@ -183,7 +184,7 @@ def test_stalk_radius_and_height_within_their_ranges():
 def test_leaves_count_reach_and_height():
     """Every present plant has leaves_per_plant leaves that start on its stalk surface, reach 0.10-0.35 m
     out, droop at most 0.15 m, are 2-5 cm tall, and start above 0.15 m and below the stalk top."""
-    cfg = F.FieldConfig(leaves_per_plant=4, gap_prob=0.2)
+    cfg = FieldConfig(leaves_per_plant=4, gap_prob=0.2)
     p = plants(cfg, 9, range(-3, 3), range(0, 200))
     lv = F.torch_leaves(params_of(cfg), p, 6)  # ask for more than the field has
     assert torch.equal(lv["present"].sum(-1), 4 * p["present"].long())
@@ -205,7 +206,7 @@ def test_leaves_count_reach_and_height():
 
 def test_leaves_below_a_short_stalk_top():
     """With stalks shorter than leaf_height_max, the leaf base is still kept below the stalk top."""
-    cfg = F.FieldConfig(height_min=0.5, height_max=0.6, leaf_height_max=1.2)
+    cfg = FieldConfig(height_min=0.5, height_max=0.6, leaf_height_max=1.2)
     p = plants(cfg, 10, range(-3, 3), range(0, 200))
     lv = F.torch_leaves(params_of(cfg), p, 4)
     ok = lv["present"]
@@ -215,9 +216,9 @@ def test_leaves_below_a_short_stalk_top():
 
 def test_bare_stalks_have_no_leaves():
     """leaves_per_plant = 0 is the bare-stalk field: plants_in_box returns no leaf corners."""
-    box = F.plants_in_box(params_of(F.FieldConfig(leaves_per_plant=0)), torch.tensor([3]), 0.0, 5.0)
+    box = F.plants_in_box(params_of(FieldConfig(leaves_per_plant=0)), torch.tensor([3]), 0.0, 5.0)
     assert box["leaf_corners"].shape == (0, 4, 3)
-    box = F.plants_in_box(params_of(F.FieldConfig(leaves_per_plant=2)), torch.tensor([3]), 0.0, 5.0)
+    box = F.plants_in_box(params_of(FieldConfig(leaves_per_plant=2)), torch.tensor([3]), 0.0, 5.0)
     assert box["leaf_corners"].shape == (2 * box["x"].numel(), 4, 3)
 
 
@@ -228,7 +229,7 @@ def test_bare_stalks_have_no_leaves():
 
 def test_sample_params_draws_ranges_per_environment():
     """A (min, max) parameter is drawn per environment inside its range; fixed ones are copied."""
-    cfg = F.FieldConfig(amplitude=(0.0, 0.3), frequency=(1.5, 2.6), row_length=(10.0, 100.0))
+    cfg = FieldConfig(amplitude=(0.0, 0.3), frequency=(1.5, 2.6), row_length=(10.0, 100.0))
     n = 16
     p = F.sample_params([cfg], torch.arange(n), torch.Generator().manual_seed(0))
     assert p.shape == (n, F.NUM_PARAMS) and p.dtype == torch.float64
@@ -240,7 +241,7 @@ def test_sample_params_draws_ranges_per_environment():
 
 def test_environments_cycle_through_field_configs():
     """Environment e uses cfgs[e % len(cfgs)]: one batch holds straight and curved fields at once."""
-    straight, curved = F.FieldConfig(amplitude=0.0), F.FieldConfig(amplitude=0.2, frequency=2.4)
+    straight, curved = FieldConfig(amplitude=0.0), FieldConfig(amplitude=0.2, frequency=2.4)
     p = F.sample_params([straight, curved], torch.arange(6), torch.Generator().manual_seed(0))
     assert p[:, F.AMPLITUDE].tolist() == [0.0, 0.2] * 3
     assert p[1::2, F.FREQUENCY].eq(2.4).all()
@@ -249,9 +250,9 @@ def test_environments_cycle_through_field_configs():
 def test_sample_seeds_fixed_and_drawn():
     """seed=None draws a different field per environment; a fixed seed gives every environment that field."""
     g = torch.Generator().manual_seed(0)
-    drawn = F.sample_seeds([F.FieldConfig()], torch.arange(8), g)
+    drawn = F.sample_seeds([FieldConfig()], torch.arange(8), g)
     assert drawn.unique().numel() == 8
-    fixed = F.sample_seeds([F.FieldConfig(seed=42), F.FieldConfig()], torch.arange(8), g)
+    fixed = F.sample_seeds([FieldConfig(seed=42), FieldConfig()], torch.arange(8), g)
     assert (fixed[0::2] == 42).all() and (fixed[1::2] != 42).all()
 
 
@@ -288,14 +289,14 @@ def test_sample_seeds_fixed_and_drawn():
 def test_invalid_field_config_raises_naming_the_field(kwargs, name):
     """An impossible field is refused at construction, and the message says which parameter is wrong."""
     with pytest.raises(ValueError, match=name):
-        F.FieldConfig(**kwargs)
+        FieldConfig(**kwargs)
 
 
 def test_a_curvature_bound_lowers_the_amplitude_of_draws_beyond_it():
     """f and A drawn apart, A f^2 bounded: the draws above the bound keep their f and get the largest A
     within it, the others are untouched (the distribution is bounded by what a robot can turn)."""
-    cfg = F.FieldConfig(frequency=(0.0, 3.0), amplitude=(0.0, 0.3), max_curvature=1.5)
-    free = F.FieldConfig(frequency=(0.0, 3.0), amplitude=(0.0, 0.3))
+    cfg = FieldConfig(frequency=(0.0, 3.0), amplitude=(0.0, 0.3), max_curvature=1.5)
+    free = FieldConfig(frequency=(0.0, 3.0), amplitude=(0.0, 0.3))
     ids = torch.arange(4000)
     bounded = F.sample_params([cfg], ids, torch.Generator().manual_seed(0))
     unbounded = F.sample_params([free], ids, torch.Generator().manual_seed(0))
@@ -308,9 +309,9 @@ def test_a_curvature_bound_lowers_the_amplitude_of_draws_beyond_it():
 
 
 def test_leaves_per_plant_may_be_a_range_of_growth_stages():
-    cfg = F.FieldConfig(leaves_per_plant=(0, 6))
+    cfg = FieldConfig(leaves_per_plant=(0, 6))
     leaves = F.sample_params([cfg], torch.arange(7000), torch.Generator().manual_seed(1))[:, F.LEAVES]
     counts = torch.bincount(leaves.long(), minlength=7)
     assert len(counts) == 7 and counts.min() > 800  # every count from 0 to 6, about equally often
     with pytest.raises(ValueError, match="leaves_per_plant"):
-        F.FieldConfig(leaves_per_plant=(3, 1))
+        FieldConfig(leaves_per_plant=(3, 1))

@@ -1,4 +1,5 @@
-"""croprl.figures and croprl play: the paper's figures and the episode GIF, on tiny rows and an untrained actor."""
+"""croprl.report.figures and croprl play: the paper's figures and the episode GIF, on tiny rows and an untrained
+actor."""
 
 from __future__ import annotations
 
@@ -10,12 +11,12 @@ import pytest
 import torch
 from PIL import Image
 
-from croprl import figures
-from croprl.checkpoint import CheckpointError, save_checkpoint
 from croprl.cli import main
-from croprl.controllers.policy import load_policy
-from croprl.evaluation import evaluate_fields
-from croprl.play import play
+from croprl.evaluate.play import play
+from croprl.evaluate.protocol import evaluate_fields
+from croprl.policy.checkpoint import CheckpointError, save_checkpoint
+from croprl.policy.controller import load_policy
+from croprl.report import figures
 from croprl.world import make_world
 
 PNG_LIMIT = 300_000  # bytes: figures go into reports and the repository
@@ -32,8 +33,8 @@ def _assert_png(path, min_width=400):
 @pytest.fixture(scope="module")
 def checkpoint(tmp_path_factory):
     """A randomly initialised actor in the cpu preset's format (no training)."""
-    from croprl import presets
-    from croprl.run_config import build_actor
+    from croprl.learn import presets
+    from croprl.policy.run_config import build_actor
 
     cfg = presets.resolve("cpu", {"actor.hidden_dims": [16]})
     torch.manual_seed(0)

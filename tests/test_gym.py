@@ -14,9 +14,9 @@ from gymnasium.utils import env_checker
 from gymnasium.utils.passive_env_checker import data_shares_objects
 from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
-from croprl import field as F
-from croprl.gym_env import EPISODE_KEY, CropRowVectorEnv
+from croprl.sim.gym_env import EPISODE_KEY, CropRowVectorEnv
 from croprl.world import make_world
+from croprl.world.field import FieldConfig
 
 N = 4
 
@@ -25,7 +25,7 @@ def make(time_limit: float = 3.0, world: str = "clean", **kwargs) -> CropRowVect
     """Short episodes (3 s: 30 steps) on a straight field."""
     world = make_world(world)
     world.episode = replace(world.episode, time_limit=time_limit)
-    return CropRowVectorEnv(num_envs=N, world=world, fields=(F.FieldConfig(amplitude=0.0),), **kwargs)
+    return CropRowVectorEnv(num_envs=N, world=world, fields=(FieldConfig(amplitude=0.0),), **kwargs)
 
 
 def actions(steps: int, seed: int = 0) -> list[np.ndarray]:

@@ -9,19 +9,19 @@ import numpy as np
 import pytest
 import torch
 
-from croprl import presets
-from croprl.controllers.policy import PolicyController, load_policy
 from croprl.deploy.config import DeployConfig, DeployConfigError
 from croprl.deploy.follower import RowFollower
 from croprl.deploy.recordings import read_scans
-from croprl.env import CropRowEnv, EnvConfig
-from croprl.evaluation import rollout
-from croprl.export import export_policy
+from croprl.evaluate.protocol import rollout
+from croprl.learn import presets
+from croprl.learn.export import export_policy
+from croprl.learn.random_policy import small_checkpoint
+from croprl.learn.symmetry import mirror
+from croprl.policy.controller import PolicyController, load_policy
+from croprl.policy.run_config import build_actor, make_env, observation_size
 from croprl.policy_io import actor_input, omega_of_action
-from croprl.run_config import build_actor, make_env, observation_size
+from croprl.sim.env import CropRowEnv, EnvConfig
 from croprl.sim2robot.parity import compare, record_sim
-from croprl.sim2robot.random_policy import small_checkpoint
-from croprl.symmetry import mirror
 from croprl.world import make_world
 
 

@@ -7,13 +7,15 @@ import numpy as np
 import pytest
 import torch
 
-from croprl import field as F
-from croprl.lidar import NOISE_CLIP, Lidar, LidarConfig, cull_box, ray_directions
-from croprl.lidar.pattern import rotation_angles, tilt_matrices
 from croprl.rowmap import RowMapConfig, row_map
+from croprl.sim import field as F
+from croprl.sim.lidar import NOISE_CLIP, Lidar, cull_box, ray_directions
+from croprl.sim.lidar.pattern import rotation_angles, tilt_matrices
+from croprl.world.field import FieldConfig
+from croprl.world.lidar import LidarConfig
 
 
-def make_fields(cfg: F.FieldConfig, n: int, seed: int = 0):
+def make_fields(cfg: FieldConfig, n: int, seed: int = 0):
     g = torch.Generator().manual_seed(seed)
     ids = torch.arange(n)
     return F.sample_params([cfg], ids, g), F.sample_seeds([cfg], ids, g)
@@ -49,9 +51,9 @@ TILTS = {"level": None, "roll": tilt_deg(4.0, 0.0), "pitch": tilt_deg(0.0, -3.0)
 @pytest.mark.parametrize(
     "field_cfg",
     [
-        F.FieldConfig(amplitude=0.0),
-        F.FieldConfig(frequency=2.6, gap_prob=0.1),
-        F.FieldConfig(height_min=0.3, height_max=0.6, row_spacing=0.76),  # short plants: the caps are hit
+        FieldConfig(amplitude=0.0),
+        FieldConfig(frequency=2.6, gap_prob=0.1),
+        FieldConfig(height_min=0.3, height_max=0.6, row_spacing=0.76),  # short plants: the caps are hit
     ],
     ids=["straight", "curved-gaps", "short-stalks"],
 )
@@ -62,7 +64,7 @@ def test_analytic_cast_agrees_with_embree(field_cfg, tilt):
     sensor and tilted ones, Embree casting each ray along its world direction (yaw @ tilt @ d0)
     from the sensor mount_height above the ground."""
     pytest.importorskip("embreex")
-    from croprl.embree_reference import EmbreeScene, field_triangles
+    from croprl.sim.embree_reference import EmbreeScene, field_triangles
 
     cfg = LidarConfig(max_range=30.0, rings=tuple(range(16)), **NOISE_FREE)
     lidar = Lidar(cfg)
@@ -88,7 +90,7 @@ def test_analytic_cast_agrees_with_embree(field_cfg, tilt):
 def test_caps_are_hit_from_above():
     """A sensor above short stalks sees their tops: some returns lie on a cap plane."""
     cfg = LidarConfig(rings=tuple(range(16)), **NOISE_FREE)
-    params, seeds = make_fields(F.FieldConfig(amplitude=0.0, height_min=0.3, height_max=0.3, leaves_per_plant=0), 1)
+    params, seeds = make_fields(FieldConfig(amplitude=0.0, height_min=0.3, height_max=0.3, leaves_per_plant=0), 1)
     points, _ = Lidar(cfg).update(params, seeds, torch.tensor([[10.0, 0.0, 0.0]]), torch.zeros(1, dtype=torch.long))
     z = points[0, :, 2].numpy()
     on_cap = np.isclose(z, 0.3 - cfg.mount_height, atol=1e-5)
@@ -111,7 +113,7 @@ def test_numba_and_torch_backends_are_identical(world_noise, tilted):
     A 10 m range keeps the dense PyTorch full scan cheap on a CPU."""
     cfg = LidarConfig(max_range=10.0) if world_noise else LidarConfig(max_range=10.0, **NOISE_FREE)
     lidar = Lidar(cfg)
-    params, seeds = make_fields(F.FieldConfig(), 6)
+    params, seeds = make_fields(FieldConfig(), 6)
     poses = corridor_poses(6, 0.2, 1.8)
     keys = torch.arange(6) * 11 + 3
     scan = dict(row_map=RowMapConfig(), tilt=MIXED_TILTS if tilted else None)
@@ -135,7 +137,7 @@ def test_an_identity_tilt_is_the_level_scan_exactly():
     points as no tilt at all, on both backends."""
     assert torch.equal(tilt_deg([0.0, 0.0], [0.0, 0.0]), torch.eye(3, dtype=torch.float64).expand(2, 3, 3))
     cfg = LidarConfig(max_range=10.0)
-    params, seeds = make_fields(F.FieldConfig(), 2)
+    params, seeds = make_fields(FieldConfig(), 2)
     poses, keys = corridor_poses(2, 0.2, 1.8), torch.tensor([5, 6])
     for backend in ("numba", "torch"):
         level, _ = Lidar(cfg).update(params, seeds, poses, keys, backend=backend)
@@ -159,7 +161,7 @@ def test_a_pitched_sensor_sees_the_ground_nearer_ahead_than_behind():
     ground at mount_height / sin(3 deg + p), the straight-behind one at mount_height / sin(3 deg - p):
     the ground plane z = 0 under a tilted sensor. Over bare ground, along a corridor between far rows."""
     cfg = LidarConfig(**NOISE_FREE)
-    params, seeds = make_fields(F.FieldConfig(amplitude=0.0, leaves_per_plant=0, row_spacing=2.0), 1)
+    params, seeds = make_fields(FieldConfig(amplitude=0.0, leaves_per_plant=0, row_spacing=2.0), 1)
     pose, key = torch.tensor([[20.0, 0.0, 0.0]], dtype=torch.float64), torch.zeros(1, dtype=torch.long)
     h, p = cfg.mount_height, math.radians(2.0)
     points, _ = Lidar(cfg).update(params, seeds, pose, key, tilt=tilt_deg(0.0, 2.0))
@@ -177,7 +179,7 @@ def test_a_pitched_body_on_an_opposite_mount_scans_like_a_level_sensor():
     sensor does, to float32 rounding (the points) and exactly (the row maps)."""
     from dataclasses import replace
 
-    from croprl.perception import Perception, sensor_tilts
+    from croprl.sim.perception import Perception, sensor_tilts
     from croprl.world import make_world
 
     world = make_world("default")
@@ -211,7 +213,7 @@ def test_a_pitched_body_on_an_opposite_mount_scans_like_a_level_sensor():
     ids=["scaled", "mirror", "shape", "too-steep"],
 )
 def test_a_tilt_that_is_no_rotation_is_refused(tilt, message):
-    params, seeds = make_fields(F.FieldConfig(), 2)
+    params, seeds = make_fields(FieldConfig(), 2)
     with pytest.raises(ValueError, match=message):
         Lidar().update(params, seeds, corridor_poses(2, 0.2, 1.8), torch.arange(2), tilt=tilt)
 
@@ -223,7 +225,7 @@ def test_culled_cast_gives_the_full_casts_row_map(roi, tilted):
     gives exactly the row map of the full 100 m cast, over straight and curved fields, level or
     tilted by up to 20 deg (where a cull box not grown by the tilt loses cells)."""
     lidar = Lidar(LidarConfig())
-    for field_cfg in (F.FieldConfig(amplitude=0.0), F.FieldConfig(frequency=2.6)):
+    for field_cfg in (FieldConfig(amplitude=0.0), FieldConfig(frequency=2.6)):
         params, seeds = make_fields(field_cfg, 12, seed=5)
         poses = corridor_poses(12, field_cfg.amplitude, field_cfg.frequency, yaw_spread=0.6)
         keys = torch.arange(12) + 100
@@ -241,7 +243,7 @@ def test_a_row_map_in_units_of_the_row_spacing_is_one_map_on_both_casters(tilted
     kernel, the PyTorch path and both culled casts give the same maps, phi of the points at each
     field's spacing, and a wide row spacing's map reaches past the paper's 1.5 m to each side."""
     lidar = Lidar(LidarConfig(max_range=10.0))
-    params, seeds = make_fields(F.FieldConfig(row_spacing=(0.55, 0.90), frequency=2.2), 6, seed=2)
+    params, seeds = make_fields(FieldConfig(row_spacing=(0.55, 0.90), frequency=2.2), 6, seed=2)
     poses = corridor_poses(6, 0.2, 2.2)
     keys = torch.arange(6) + 40
     roi = RowMapConfig(spacing_reference=0.70)
@@ -291,7 +293,7 @@ def test_rings_and_point_order():
     cfg = LidarConfig(**NOISE_FREE)
     lidar = Lidar(cfg)
     assert lidar.ring.tolist()[:8] == [6, 7, 8, 9, 6, 7, 8, 9]
-    params, seeds = make_fields(F.FieldConfig(), 1)
+    params, seeds = make_fields(FieldConfig(), 1)
     points, _ = lidar.update(params, seeds, corridor_poses(1, 0.2, 1.8), torch.zeros(1, dtype=torch.long))
     p = points[0].double()
     assert points.shape == (1, 7200, 3)
@@ -307,7 +309,7 @@ def test_rings_and_point_order():
 def test_noise_dropout_and_minimum_range():
     """Range noise is zero-mean with the configured sigma and bounded; dropout loses about the
     configured fraction; returns nearer than min_range are dropped."""
-    params, seeds = make_fields(F.FieldConfig(), 8)
+    params, seeds = make_fields(FieldConfig(), 8)
     poses = corridor_poses(8, 0.2, 1.8)
     keys = torch.arange(8)
     clean, _ = Lidar(LidarConfig(**NOISE_FREE)).update(params, seeds, poses, keys)
@@ -327,11 +329,11 @@ def test_noise_dropout_and_minimum_range():
 
 
 def test_noise_is_one_definition_for_both_casters():
-    """The range noise and the dropout draw of a ray are the functions in croprl.lidar.noise: compiled
+    """The range noise and the dropout draw of a ray are the functions in croprl.sim.lidar.noise: compiled
     by the kernel and applied to tensors by the PyTorch path, they give the same numbers for every key
     (here 2^16 ray keys and both ends of the quantile table)."""
-    from croprl.hashing import combine, torch_combine, torch_uniform, uniform
-    from croprl.lidar import kernels, noise
+    from croprl.sim.hashing import combine, torch_combine, torch_uniform, uniform
+    from croprl.sim.lidar import kernels, noise
 
     keys = torch.cat((torch_combine(torch.tensor(1234), torch.arange(1 << 16)), torch.tensor([0, 0xFFFFFFFF])))
     table = torch.as_tensor(noise.NORMAL_TABLE)
@@ -346,7 +348,7 @@ def test_noise_is_one_definition_for_both_casters():
 
 
 def test_same_noise_key_same_scan():
-    params, seeds = make_fields(F.FieldConfig(), 2)
+    params, seeds = make_fields(FieldConfig(), 2)
     poses = corridor_poses(2, 0.2, 1.8)
     lidar = Lidar()
     a, _ = lidar.update(params, seeds, poses, torch.tensor([7, 8]))

@@ -8,9 +8,10 @@ from dataclasses import replace
 import pytest
 import torch
 
-from croprl import robot as R
-from croprl.env import CropRowEnv
+from croprl.sim import robot as R
+from croprl.sim.env import CropRowEnv
 from croprl.world import make_world
+from croprl.world.robot import LAG, OMEGA_MAX, PER_ENV, SPEED, RobotConfig
 
 RANGES = {"speed": (0.4, 0.7), "omega_max": (1.0, 1.5), "lag": (0.05, 0.3), "yaw_gain": (0.8, 1.0), "slip": (0.0, 0.1)}
 
@@ -25,7 +26,7 @@ def test_each_environment_draws_its_own_robot_within_the_ranges_at_every_reset()
     env = CropRowEnv(num_envs=64, world=ranged_world(**RANGES), seed=3)
     first = env.robots.clone()
     for name, (lo, hi) in RANGES.items():
-        column = first[:, R.PER_ENV.index(name)]
+        column = first[:, PER_ENV.index(name)]
         assert (column >= lo).all() and (column <= hi).all() and column.std() > 0.1 * (hi - lo), name
     env.reset()
     assert not torch.equal(env.robots, first)  # a new episode, a new robot
@@ -38,13 +39,13 @@ def test_a_range_changes_the_robots_drawn_not_the_fields_or_starts():
     ranged = CropRowEnv(num_envs=16, world=ranged_world(lag=(0.05, 0.3)), seed=5)
     assert torch.equal(fixed.params, ranged.params) and torch.equal(fixed.seeds, ranged.seeds)
     assert torch.equal(fixed.pose, ranged.pose)
-    assert (fixed.robots[:, R.LAG] == 0.1).all() and ranged.robots[:, R.LAG].std() > 0
+    assert (fixed.robots[:, LAG] == 0.1).all() and ranged.robots[:, LAG].std() > 0
 
 
 def test_each_robot_drives_at_its_own_speed_and_turns_by_its_own_omega_max():
     world = ranged_world(speed=(0.4, 0.7), omega_max=(1.0, 1.5), lag=0.0, yaw_gain=1.0, slip=0.0)
     env = CropRowEnv(num_envs=8, world=world, seed=0)
-    speed, omega_max = env.robots[:, R.SPEED].clone(), env.robots[:, R.OMEGA_MAX].clone()
+    speed, omega_max = env.robots[:, SPEED].clone(), env.robots[:, OMEGA_MAX].clone()
     x0, yaw0 = env.pose[:, 0].clone(), env.pose[:, 2].clone()
     torch.testing.assert_close(env.commanded_omega(torch.ones(8, 1)), omega_max)
     env.step(torch.full((8, 1), 0.01))  # almost straight: the distance is speed * dt
@@ -53,8 +54,8 @@ def test_each_robot_drives_at_its_own_speed_and_turns_by_its_own_omega_max():
 
 
 def test_a_fixed_robot_is_the_config_itself_and_its_nominal_robot_is_the_middle_of_each_range():
-    assert (CropRowEnv(num_envs=4, world=ranged_world(), seed=0).robots[:, R.LAG] == 0.1).all()
-    nominal = R.RobotConfig(**RANGES).nominal()
+    assert (CropRowEnv(num_envs=4, world=ranged_world(), seed=0).robots[:, LAG] == 0.1).all()
+    nominal = RobotConfig(**RANGES).nominal()
     assert nominal.speed == pytest.approx(0.55) and nominal.lag == pytest.approx(0.175)
 
 
@@ -63,15 +64,15 @@ def test_a_fixed_robot_is_the_config_itself_and_its_nominal_robot_is_the_middle_
 )
 def test_a_bad_range_is_refused_naming_the_number(value, message):
     with pytest.raises(ValueError, match="RobotConfig.lag"):
-        R.RobotConfig(lag=value)
+        RobotConfig(lag=value)
     with pytest.raises(ValueError, match=message.replace("(", r"\(").replace(")", r"\)")):
-        R.RobotConfig(lag=value)
+        RobotConfig(lag=value)
 
 
 def test_the_integration_of_a_config_and_of_its_batched_numbers_agree():
     pose = torch.tensor([[0.0, 0.0, 0.1]] * 3, dtype=torch.float64)
     cmd = torch.tensor([0.5, -0.3, 1.0], dtype=torch.float64)
-    cfg = R.RobotConfig()
+    cfg = RobotConfig()
     a = R.integrate(pose, torch.zeros(3, dtype=torch.float64), cmd, cfg, 0.02)
     b = R.integrate(pose, torch.zeros(3, dtype=torch.float64), cmd, R.robot_params(cfg, 3), 0.02)
     assert all(torch.equal(x, y) for x, y in zip(a, b, strict=True))
@@ -94,7 +95,7 @@ def test_each_environment_draws_its_own_sensor_and_both_casters_agree_bit_for_bi
     """Each robot's own sensor numbers, its mount's roll and pitch among them, within their ranges;
     both casters scan them alike. (A tilted mount at 5 m: the dense PyTorch full scan of tilted
     rays at 100 m takes minutes on a CPU.)"""
-    from croprl.lidar.config import PER_ENV
+    from croprl.world.lidar import PER_ENV
 
     world = sensor_world(max_range=max_range, **ranges)
     envs = {

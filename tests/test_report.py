@@ -13,9 +13,9 @@ def test_report_has_every_table_and_figure(checkpoint, tmp_path):  # noqa: F811
                  "--out", str(out)])
     assert code == 0
     page = (out / "REPORT.md").read_text()
-    sections = ("## Setup", "## Table 3", "## policy-default-batched", "## geometric-clean-batched",
-                "## oracle-clean-batched", "## robust-default-batched", "## robust-rough-batched",
-                "## oracle-rough-batched", "Robust policy:", "## Timing", "## How this simulator differs",
+    sections = ("## Setup", "## Table 3", "## policy-default-kinematic", "## geometric-clean-kinematic",
+                "## oracle-clean-kinematic", "## robust-default-kinematic", "## robust-rough-kinematic",
+                "## oracle-rough-kinematic", "Robust policy:", "## Timing", "## How this simulator differs",
                 "Not redrawn", "NOT deployable")
     for section in sections:
         assert section in page, section
@@ -23,7 +23,7 @@ def test_report_has_every_table_and_figure(checkpoint, tmp_path):  # noqa: F811
         assert (out / "figures" / f"{figure}.png").is_file(), figure
         assert f"figures/{figure}.png" in page
     assert "training_curves.png" not in page  # no training logs: no curves, and nothing pretends otherwise
-    assert (out / "sweeps" / "policy-default-batched" / "sweep.csv").is_file()
+    assert (out / "sweeps" / "policy-default-kinematic" / "sweep.csv").is_file()
 
 
 def test_report_refuses_a_missing_policy(checkpoint, tmp_path, capsys):  # noqa: F811
@@ -40,7 +40,7 @@ def test_report_refuses_a_missing_policy(checkpoint, tmp_path, capsys):  # noqa:
 def test_the_curves_caption_says_whether_the_budgets_are_equal(tmp_path):
     from torch.utils.tensorboard import SummaryWriter
 
-    from croprl.report import _budgets
+    from croprl.report.build import _budgets
 
     for setting, steps in (("baseline", 3), ("no-history", 3), ("no-downsampling", 1)):
         with SummaryWriter(tmp_path / setting) as writer:

@@ -11,13 +11,14 @@ import math
 import pytest
 import torch
 
-from croprl import robot as R
+from croprl.sim import robot as R
+from croprl.world.robot import RobotConfig
 
-DEFAULT = R.RobotConfig()
-CLEAN = R.RobotConfig(lag=0.0, yaw_gain=1.0, slip=0.0)
+DEFAULT = RobotConfig()
+CLEAN = RobotConfig(lag=0.0, yaw_gain=1.0, slip=0.0)
 
 
-def drive(cfg: R.RobotConfig, omega_cmd: float, seconds: float, dt: float = 0.02, pose=(0.0, 0.0, 0.0)):
+def drive(cfg: RobotConfig, omega_cmd: float, seconds: float, dt: float = 0.02, pose=(0.0, 0.0, 0.0)):
     """Integrate a constant command; returns the list of poses (1, 3) and the final lagged yaw rate."""
     pose = torch.tensor([pose], dtype=torch.float64)
     lagged = torch.zeros(1, dtype=torch.float64)
@@ -37,7 +38,7 @@ def drive(cfg: R.RobotConfig, omega_cmd: float, seconds: float, dt: float = 0.02
 def test_zero_yaw_rate_drives_straight_at_speed():
     """omega = 0: one control step (5 substeps of 0.02 s) moves 0.563 m/s * 0.1 s = 0.0563 m along the heading,
     with the default lag, gain and slip (they all act only through omega)."""
-    for cfg in (R.RobotConfig(), CLEAN):
+    for cfg in (RobotConfig(), CLEAN):
         poses, _ = drive(cfg, 0.0, 0.1)
         assert len(poses) == 6
         torch.testing.assert_close(poses[-1], torch.tensor([[0.0563, 0.0, 0.0]], dtype=torch.float64))
@@ -51,7 +52,7 @@ def test_lag_converges_to_yaw_gain_times_command():
     """The yaw-rate loop is a first-order lag (tau = 0.15 s, integrated exactly): after one time constant
     the lagged rate is (1 - 1/e) of the command, after 2 s it has converged, and the robot then turns
     at yaw_gain * omega_cmd = 0.9 rad/s (a skid-steer base turns less than commanded)."""
-    cfg = R.RobotConfig()  # lag 0.15, gain 0.9, slip 0.05
+    cfg = RobotConfig()  # lag 0.15, gain 0.9, slip 0.05
     _, lagged = drive(cfg, 1.0, 0.15, dt=0.01)
     assert lagged.item() == pytest.approx(1.0 - math.exp(-1.0), abs=1e-12)
     poses, lagged = drive(cfg, 1.0, 2.0, dt=0.01)
@@ -80,7 +81,7 @@ def test_constant_yaw_rate_traces_a_circle_of_radius_v_over_omega():
 def test_slip_pushes_outward_of_the_turn():
     """Slip velocity is slip * v * omega to the outside of the turn: turning left (omega > 0) the robot
     ends to the right of (and farther from the turn centre than) the no-slip robot; turning right, left."""
-    no_slip, slip = R.RobotConfig(lag=0.0, yaw_gain=1.0, slip=0.0), R.RobotConfig(lag=0.0, yaw_gain=1.0, slip=0.05)
+    no_slip, slip = RobotConfig(lag=0.0, yaw_gain=1.0, slip=0.0), RobotConfig(lag=0.0, yaw_gain=1.0, slip=0.05)
     for omega in (1.0, -1.0):
         ref, _ = drive(no_slip, omega, 1.0)
         got, _ = drive(slip, omega, 1.0)
@@ -132,7 +133,7 @@ def test_stalk_touching_the_side_edge_collides():
 
 def test_exact_touching_counts_as_collision():
     """Contact is closed: with dyadic numbers (exact in binary) a circle exactly tangent to the side collides."""
-    cfg = R.RobotConfig(length=0.5, width=0.5)  # half extents 0.25
+    cfg = RobotConfig(length=0.5, width=0.5)  # half extents 0.25
     r = 2.0**-6
     assert hits((0.0, 0.0, 0.0), stalks((0.125, 0.25 + r, r)), cfg)
     assert not hits((0.0, 0.0, 0.0), stalks((0.125, 0.25 + r + 2.0**-20, r)), cfg)
@@ -166,7 +167,7 @@ def test_absent_plants_and_batches():
     assert not hits((0.0, 0.0, 0.0), stalks(touching, present=[False]))
     plants = {k: torch.cat([v, v]) for k, v in stalks(touching, (3.0, 0.0, 0.01)).items()}
     poses = torch.tensor([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0]], dtype=torch.float64)
-    assert R.footprint_hits_stalks(poses, plants, R.RobotConfig()).tolist() == [True, False]
+    assert R.footprint_hits_stalks(poses, plants, RobotConfig()).tolist() == [True, False]
     # a stalk fully inside the footprint (the robot was put on top of it) collides too
     assert hits((3.0, 0.0, 0.0), stalks((3.0, 0.0, 0.01)))
 
@@ -241,4 +242,4 @@ def test_leaf_on_a_rotated_footprint():
 def test_invalid_robot_config_raises_naming_the_field(kwargs, name):
     """An impossible robot is refused at construction, and the message says which field is wrong."""
     with pytest.raises(ValueError, match=name):
-        R.RobotConfig(**kwargs)
+        RobotConfig(**kwargs)

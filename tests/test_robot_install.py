@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 import croprl
-from croprl.export import export_policy
+from croprl.learn.export import export_policy
+from croprl.learn.random_policy import small_checkpoint
 from croprl.sim2robot.parity import record_sim
-from croprl.sim2robot.random_policy import small_checkpoint
 
 SRC = Path(croprl.__file__).parent
 # what a robot install lacks: the `sim` extra's libraries (and what they bring), and the test tools;
@@ -34,8 +34,8 @@ SIMULATOR_LIBRARIES = {
 }  # fmt: skip
 # croprl's modules a robot install may load (and croprl.deploy.*); every other one is the simulator's side
 ROBOT_MODULES = {
-    "croprl", "croprl.deploy", "croprl.rowmap", "croprl.policy_io", "croprl.cli", "croprl.extras", "croprl.presets",
-    "croprl.config_spec",
+    "croprl", "croprl.deploy", "croprl.rowmap", "croprl.policy_io", "croprl.cli", "croprl.extras", "croprl.config_spec",
+    "croprl.ranges", "croprl.yaml_io", "croprl.world", "croprl.learn", "croprl.learn.presets",
 }  # fmt: skip
 ROBOT_LIBRARIES = {"numpy", "onnxruntime", "rosbags", "pypcd4", "rclpy", "sensor_msgs", "geometry_msgs"}
 
@@ -83,7 +83,7 @@ def robot(tmp_path_factory):
 
 def test_the_blocked_interpreter_lacks_the_simulator(robot):
     *_, run = robot
-    for module in ("torch", "numba", "croprl.env", "croprl.sim2robot.parity"):
+    for module in ("torch", "numba", "croprl.sim.env", "croprl.sim2robot.parity"):
         out = run("-c", f"import {module}")
         assert out.returncode == 1 and "not in a robot install" in out.stderr, (module, out.stderr)
 
@@ -148,7 +148,7 @@ def _imports(tree: ast.AST, package: str) -> set[str]:
             base = package.rsplit(".", node.level - 1)[0] if node.level else ""
             module = ".".join(part for part in (base, node.module) if part)
             found.add(module)
-            if module == "croprl":  # `from croprl import env` imports the module croprl.env
+            if module == "croprl":  # `from croprl import rowmap` imports the module croprl.rowmap
                 found.update(f"croprl.{a.name}" for a in node.names if not a.name.startswith("__"))
     return found - {"__future__"}
 
@@ -156,7 +156,7 @@ def _imports(tree: ast.AST, package: str) -> set[str]:
 def _allowed(module: str) -> bool:
     top = module.partition(".")[0]
     if top == "croprl":
-        return module in ROBOT_MODULES or module.startswith("croprl.deploy.")
+        return module in ROBOT_MODULES or module.startswith(("croprl.deploy.", "croprl.world."))
     return top in sys.stdlib_module_names or top in ROBOT_LIBRARIES
 
 
@@ -173,9 +173,28 @@ def test_croprl_deploy_imports_nothing_of_the_simulator():
     assert found <= {"replay.py: matplotlib", "replay.py: matplotlib.pyplot", "replay.py: matplotlib.animation"}
 
 
+def test_the_world_tree_and_the_bottom_layer_import_nothing_of_the_simulator():
+    # a world is data: the robot reads it (`croprl world`, policy.json) without torch or numba. PyYAML
+    # reads world files (a plain YAML parser); rowmap and policy_io import torch only when handed a tensor
+    def module_level(tree):
+        return ast.Module(body=[n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)], type_ignores=[])
+
+    world = sorted((SRC / "world").glob("*.py"))
+    bottom = [SRC / n for n in ("rowmap.py", "policy_io.py", "config_spec.py", "yaml_io.py", "ranges.py")]
+    trees = {path: ast.parse(path.read_text()) for path in world + bottom}
+    trees.update({path: module_level(trees[path]) for path in bottom})
+    found = {
+        f"{path.name}: {module}"
+        for path, tree in trees.items()
+        for module in _imports(tree, "croprl")
+        if not _allowed(module) and module != "yaml"
+    }
+    assert found == set()
+
+
 def test_the_package_and_its_command_line_import_only_the_robot_at_module_level():
     # cli.py imports each simulator command's module when that command runs, never before
-    for name in ("__init__.py", "cli.py", "extras.py", "presets.py"):
+    for name in ("__init__.py", "cli.py", "extras.py", "learn/__init__.py", "learn/presets.py"):
         tree = ast.parse((SRC / name).read_text())
         module_level = ast.Module(body=[n for n in tree.body if isinstance(n, ast.Import | ast.ImportFrom)])
         imports = _imports(module_level, "croprl")
@@ -191,11 +210,11 @@ def test_a_missing_module_is_traced_to_its_extra_and_other_import_errors_are_not
         except ImportError as error:
             return error
 
-    def wrapped():  # as croprl.sim2sim words a missing MuJoCo: the name is on the cause
+    def wrapped():  # as croprl.sim.physics.mujoco words a missing MuJoCo: the name is on the cause
         try:
             raise ModuleNotFoundError("No module named 'mujoco'", name="mujoco")
         except ImportError as error:
-            raise ImportError("croprl.sim2sim needs MuJoCo") from error
+            raise ImportError("croprl.sim.physics.mujoco needs MuJoCo") from error
 
     assert missing_extra(ModuleNotFoundError(name="torch.nn")) == "sim"
     assert missing_extra(raised(wrapped)) == "mujoco"

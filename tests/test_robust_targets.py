@@ -9,7 +9,7 @@ from pathlib import Path
 import torch
 from tensordict import TensorDict
 
-from croprl.symmetry import mirror_row_maps
+from croprl.learn.symmetry import mirror_row_maps
 from test_figures import checkpoint  # noqa: F401  (the module-scoped untrained-actor fixture)
 
 

@@ -15,9 +15,11 @@ import numpy as np
 import pytest
 import torch
 
-from croprl import field as F
-from croprl.lidar import Lidar, LidarConfig
 from croprl.rowmap import RowMapConfig, row_map
+from croprl.sim import field as F
+from croprl.sim.lidar import Lidar
+from croprl.world.field import FieldConfig
+from croprl.world.lidar import LidarConfig
 
 CFG = RowMapConfig()
 
@@ -217,7 +219,7 @@ def test_per_point_phi_matches_row_map_on_border_points(compiled):
     border point in the same voxel as row_map and gives the same map: compiled as the simulator
     compiles it, and as the plain Python rowmap.py holds."""
     if compiled:
-        from croprl.lidar.kernels import accumulate_point, occupancy_from_bits
+        from croprl.sim.lidar.kernels import accumulate_point, occupancy_from_bits
     else:
         from croprl.rowmap import accumulate_point, occupancy_from_bits
     pts = border_cloud()
@@ -238,7 +240,7 @@ def test_lidar_maps_equal_row_map_of_its_points():
     must give exactly the same maps (noise, dropout and leaves on: the default world)."""
     lidar = Lidar(LidarConfig())
     n = 4
-    params = F.sample_params([F.FieldConfig()], torch.arange(n), torch.Generator().manual_seed(3))
+    params = F.sample_params([FieldConfig()], torch.arange(n), torch.Generator().manual_seed(3))
     seeds = torch.tensor([11, 22, 33, 44])
     poses = torch.tensor(
         [[5.0, 0.0, 0.0], [12.3, 0.05, 0.1], [40.0, -0.08, -0.15], [0.2, 0.0, 0.05]], dtype=torch.float64
@@ -292,7 +294,7 @@ def test_rows_fall_in_the_same_cells_at_every_row_spacing():
 def test_a_batch_reads_one_row_spacing_per_cloud():
     """Each cloud of a batch is mapped at its own field's spacing, and the kernel's per-point path
     (one row of float32_constants per scan) gives the same maps."""
-    from croprl.lidar.kernels import accumulate_point, occupancy_from_bits
+    from croprl.sim.lidar.kernels import accumulate_point, occupancy_from_bits
 
     spacings = np.array([0.55, 0.70, 0.90])
     clouds = np.stack([row_cloud(s) for s in spacings])

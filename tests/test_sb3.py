@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import data_equivalence
 
-from croprl import field as F
-from croprl._threads import torch_threads
-from croprl.gym_env import CropRowVectorEnv
+from croprl.sim.gym_env import CropRowVectorEnv
+from croprl.sim.threads import torch_threads
 from croprl.world import make_world
 
 pytest.importorskip("stable_baselines3")
@@ -21,7 +20,8 @@ from stable_baselines3 import PPO  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor  # noqa: E402
 
-from croprl.sb3 import CropRowSB3VecEnv  # noqa: E402
+from croprl.sim.sb3 import CropRowSB3VecEnv  # noqa: E402
+from croprl.world.field import FieldConfig
 
 N = 4
 # envs 0 and 1 turn into the plants, 2 and 3 drive straight: collisions (terminations) and time-outs
@@ -31,7 +31,7 @@ TURNS = np.array([[1.0], [-1.0], [0.0], [0.0]], np.float32)
 def kwargs(time_limit: float = 2.0, world: str = "clean") -> dict:
     world = make_world(world)
     world.episode = replace(world.episode, time_limit=time_limit)
-    return {"world": world, "fields": (F.FieldConfig(amplitude=0.0),)}
+    return {"world": world, "fields": (FieldConfig(amplitude=0.0),)}
 
 
 def test_it_is_an_sb3_vecenv():

@@ -1,4 +1,4 @@
-"""`croprl.sim2sim.evaluate_fields` is `croprl.evaluation.evaluate_fields` with MuJoCo's physics: the same
+"""`evaluate_fields(..., physics="mujoco")` is the kinematic evaluation with MuJoCo's physics: the same
 trials (fields, seeds, starts), the same controller calls and the same figures, in the same format."""
 
 from __future__ import annotations
@@ -7,13 +7,16 @@ import numpy as np
 import pytest
 import torch
 
-from croprl.evaluation import evaluate_fields as batched
-from croprl.field import FieldConfig
+from croprl.evaluate.protocol import evaluate_fields as batched
 from croprl.world import make_world
+from croprl.world.field import FieldConfig
 
 pytest.importorskip("mujoco")
 
-from croprl.sim2sim import evaluate_fields as in_mujoco  # noqa: E402
+
+def in_mujoco(controller, world, fields, **options):
+    return batched(controller, world, fields, physics="mujoco", physics_options={"threads": 2}, **options)
+
 
 WORLD = make_world("default")
 FIELDS = {"straight": FieldConfig(amplitude=0.0), "curved": FieldConfig(frequency=2.2)}

@@ -14,13 +14,15 @@ import numpy as np
 import pytest
 import torch
 
-from croprl import field as F
-from croprl.lidar import Lidar, LidarConfig
+from croprl.sim import field as F
+from croprl.sim.lidar import Lidar
+from croprl.world.lidar import LidarConfig
 
 mujoco = pytest.importorskip("mujoco")
 
-from croprl.sim2sim.geometry import field_world_xml  # noqa: E402
-from croprl.sim2sim.rays import mujoco_scan  # noqa: E402
+from croprl.sim.physics.mujoco.geometry import field_world_xml  # noqa: E402
+from croprl.sim.physics.mujoco.rays import mujoco_scan  # noqa: E402
+from croprl.world.field import FieldConfig  # noqa: E402
 
 SEED = 20261213
 POSES = [(3.0, 0.05, 0.1), (6.2, -0.08, -0.2), (8.5, 0.0, 0.05)]  # inside a 12 m row, near the corridor centre
@@ -28,7 +30,7 @@ LIDAR = LidarConfig(range_noise_std=0.0, dropout_prob=0.0, max_range=30.0)
 
 
 def scans(leaves: int, frequency: float):
-    cfg = F.FieldConfig(row_length=12.0, leaves_per_plant=leaves, frequency=frequency)
+    cfg = FieldConfig(row_length=12.0, leaves_per_plant=leaves, frequency=frequency)
     params = F.sample_params([cfg], torch.arange(1), torch.Generator().manual_seed(1))
     model = mujoco.MjModel.from_xml_string(field_world_xml(params[0], SEED, -1.0, 13.0))
     data = mujoco.MjData(model)

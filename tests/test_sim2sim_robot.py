@@ -10,11 +10,11 @@ import pytest
 
 mujoco = pytest.importorskip("mujoco")
 
-from croprl.robot import RobotConfig  # noqa: E402
-from croprl.sim2sim.model import RobotModelConfig  # noqa: E402
-from croprl.sim2sim.servo import ServoConfig  # noqa: E402
-from croprl.sim2sim.turning import measure_turn  # noqa: E402
-from croprl.sim2sim.vehicle import RobotTemplate  # noqa: E402
+from croprl.sim.physics.mujoco.model import RobotModelConfig  # noqa: E402
+from croprl.sim.physics.mujoco.servo import ServoConfig  # noqa: E402
+from croprl.sim.physics.mujoco.turning import measure_turn  # noqa: E402
+from croprl.sim.physics.mujoco.vehicle import RobotTemplate  # noqa: E402
+from croprl.world.robot import RobotConfig  # noqa: E402
 
 SPEED = RobotConfig().speed
 MODEL = RobotModelConfig()

@@ -8,23 +8,24 @@ import numpy as np
 import pytest
 import torch
 
-from croprl import field as F
+from croprl.sim import field as F
 from croprl.world import make_world
 
 mujoco = pytest.importorskip("mujoco")
 
-from croprl.sim2sim import evaluate_fields  # noqa: E402
-from croprl.sim2sim._mujoco import require_mujoco  # noqa: E402
-from croprl.sim2sim.geometry import LEAF_THICKNESS, field_world_xml, leaf_boxes  # noqa: E402
-from croprl.sim2sim.model import RobotModelConfig  # noqa: E402
-from croprl.sim2sim.servo import ServoConfig  # noqa: E402
-from croprl.sim2sim.vehicle import RobotTemplate  # noqa: E402
+from croprl.evaluate.protocol import evaluate_fields  # noqa: E402
+from croprl.sim.physics.mujoco.geometry import LEAF_THICKNESS, field_world_xml, leaf_boxes  # noqa: E402
+from croprl.sim.physics.mujoco.model import RobotModelConfig  # noqa: E402
+from croprl.sim.physics.mujoco.require import require_mujoco  # noqa: E402
+from croprl.sim.physics.mujoco.servo import ServoConfig  # noqa: E402
+from croprl.sim.physics.mujoco.vehicle import RobotTemplate  # noqa: E402
+from croprl.world.field import FieldConfig  # noqa: E402
 
 SEED = 987654321
 
 
 def one_field(**overrides) -> torch.Tensor:
-    cfg = F.FieldConfig(row_length=6.0, **overrides)
+    cfg = FieldConfig(row_length=6.0, **overrides)
     return F.sample_params([cfg], torch.arange(1), torch.Generator().manual_seed(3))
 
 
@@ -105,4 +106,4 @@ def test_without_mujoco_the_error_names_the_extra(monkeypatch):
     with pytest.raises(ImportError, match=r"pip install 'croprl\[mujoco\]'"):
         require_mujoco()
     with pytest.raises(ImportError, match=r"croprl\[mujoco\]"):  # before any work
-        evaluate_fields(None, make_world(), {"field": F.FieldConfig()})
+        evaluate_fields(None, make_world(), {"field": FieldConfig()}, physics="mujoco")

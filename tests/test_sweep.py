@@ -5,9 +5,9 @@ import csv
 import pytest
 import torch
 
-from croprl import sweep as S
 from croprl.cli import main
-from croprl.field import FieldConfig
+from croprl.evaluate import sweep as S
+from croprl.world.field import FieldConfig
 
 
 def test_table3_is_the_papers_ten_fields_with_their_values():
@@ -72,11 +72,11 @@ def test_a_policy_judged_in_another_world_reads_its_own_row_map(tmp_path):
     """A policy's row map is its preprocessing, not the world's: one trained on maps in units of the
     row spacing, judged in the `clean` world (the paper's fixed cells, and no range noise so that
     the maps can be drawn again here), still gets its own maps, drawn at each trial's row spacing."""
-    from croprl import field as F
-    from croprl.controllers.policy import load_policy
-    from croprl.evaluation import evaluation_env
+    from croprl.evaluate.protocol import evaluation_env
+    from croprl.learn.random_policy import small_checkpoint
+    from croprl.policy.controller import load_policy
     from croprl.rowmap import row_map
-    from croprl.sim2robot.random_policy import small_checkpoint
+    from croprl.sim import field as F
     from croprl.world import make_world
 
     checkpoint = small_checkpoint(tmp_path / "policy.pt", row_map={"spacing_reference": 0.70})

@@ -1,4 +1,4 @@
-"""The task's left-right mirror (croprl.symmetry) and the centring term of the reward."""
+"""The task's left-right mirror (croprl.learn.symmetry) and the centring term of the reward."""
 
 from dataclasses import replace
 
@@ -6,10 +6,10 @@ import pytest
 import torch
 from tensordict import TensorDict
 
-from croprl import field as F
-from croprl.env import PRIVILEGED_MIRROR, CropRowEnv, EnvConfig
-from croprl.perception import Perception
-from croprl.symmetry import mirror, mirror_row_maps
+from croprl.learn.symmetry import mirror, mirror_row_maps
+from croprl.sim import field as F
+from croprl.sim.env import PRIVILEGED_MIRROR, CropRowEnv, EnvConfig
+from croprl.sim.perception import Perception
 from croprl.world import RewardConfig, make_world
 
 

@@ -7,8 +7,9 @@ import math
 import pytest
 import torch
 
-from croprl.terrain import TerrainConfig, attitude
+from croprl.sim.terrain import attitude
 from croprl.world import make_world, world_from_dict
+from croprl.world.terrain import TerrainConfig
 
 
 def along_the_row(n: int = 2001, length: float = 100.0, y: float = 0.0) -> torch.Tensor:
@@ -73,7 +74,7 @@ def test_the_rough_world_is_the_default_world_on_uneven_ground_and_round_trips()
 
 
 def test_the_rough_world_scans_from_the_tilted_body_in_both_casters():
-    from croprl.env import CropRowEnv
+    from croprl.sim.env import CropRowEnv
 
     level = CropRowEnv(num_envs=6, world=make_world("default"), seed=2)
     rough = CropRowEnv(num_envs=6, world=make_world("rough"), seed=2)
@@ -91,8 +92,8 @@ def test_the_rough_world_scans_from_the_tilted_body_in_both_casters():
 def test_the_oracle_drives_the_rough_world_as_the_default_one():
     """The oracle reads the true pose, not the scan; the rough ground tilts only the scans."""
     from croprl.controllers import make_controller
-    from croprl.evaluation import evaluate_fields
-    from croprl.field import FieldConfig
+    from croprl.evaluate.protocol import evaluate_fields
+    from croprl.world.field import FieldConfig
 
     fields = {"straight": FieldConfig(amplitude=0.0), "curved": FieldConfig(frequency=2.4)}
     runs = [evaluate_fields(make_controller("oracle", make_world(name)), make_world(name), fields, trials=2,

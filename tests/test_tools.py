@@ -49,7 +49,7 @@ def test_scan_bad_input_is_a_clear_error(tmp_path, capsys):
 
 def test_bench_prints_json_with_the_documented_keys(capsys):
     pytest.importorskip("embreex")
-    from croprl.bench import run
+    from croprl.sim.bench import run
 
     run(sizes=(8,), as_json=True, steps=2, peer_envs=8, update_steps=2)
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])

@@ -12,10 +12,10 @@ import pytest
 import torch
 import yaml
 
-from croprl import presets
-from croprl.checkpoint import FORMAT, CheckpointError, load_checkpoint, save_checkpoint
 from croprl.cli import main
-from croprl.curves import read_curves, read_scalars
+from croprl.learn import presets
+from croprl.policy.checkpoint import FORMAT, CheckpointError, load_checkpoint, save_checkpoint
+from croprl.report.curves import read_curves, read_scalars
 
 TINY = [
     "--num-envs",
@@ -96,7 +96,7 @@ def test_smoke_run_writes_config_checkpoints_and_resumes(tmp_path):
 
 def test_a_nan_from_the_env_stops_training():
     """rsl-rl's NaN check is on: a NaN reward is an error at the step that made it, not a NaN policy later."""
-    from croprl.runner import CropRowRunner
+    from croprl.learn.runner import CropRowRunner
 
     cfg = presets.resolve(
         "cpu", {"env.num_envs": 4, "num_steps_per_env": 4, "actor.hidden_dims": [32], "critic.hidden_dims": [32]}
@@ -159,8 +159,8 @@ def test_two_process_gloo_training_keeps_ranks_identical(tmp_path):
     script.write_text(
         "import os, sys, torch\n"
         "from pathlib import Path\n"
-        "from croprl.runner import CropRowRunner\n"
-        "from croprl import presets\n"
+        "from croprl.learn.runner import CropRowRunner\n"
+        "from croprl.learn import presets\n"
         "rank, world = int(os.environ['RANK']), int(os.environ['WORLD_SIZE'])\n"
         "cfg = presets.resolve('cpu', {'env.num_envs': 8, 'num_steps_per_env': 8, 'eval.interval': 100,\n"
         "    'actor.hidden_dims': [32], 'critic.hidden_dims': [32], 'torch_threads': 1})\n"
@@ -245,7 +245,7 @@ def test_an_empty_checkpoint_is_a_clear_error_everywhere(tmp_path, capsys):
 
 
 def test_export_onto_a_file_is_a_clear_error(tmp_path, capsys):
-    from croprl.sim2robot.random_policy import small_checkpoint
+    from croprl.learn.random_policy import small_checkpoint
 
     checkpoint = small_checkpoint(tmp_path / "policy.pt")
     target = tmp_path / "taken"
@@ -262,7 +262,7 @@ def _tiny_config(**changes):
 
 @pytest.mark.parametrize("seconds, saved_at_2", [(1e-9, True), (1e9, False)])
 def test_latest_is_saved_on_a_time_interval_between_evaluations(tmp_path, seconds, saved_at_2):
-    from croprl.runner import CropRowRunner
+    from croprl.learn.runner import CropRowRunner
 
     runner = CropRowRunner(_tiny_config(**{"eval.interval": 10, "checkpoint_seconds": seconds}), tmp_path)
     saves = []
@@ -288,7 +288,7 @@ def test_a_full_disk_is_a_clear_error_and_the_last_checkpoint_survives(tmp_path,
 
 
 def test_resume_falls_back_to_best_keeps_the_best_score_and_clears_stale_temporaries(tmp_path, capsys):
-    from croprl.runner import CropRowRunner
+    from croprl.learn.runner import CropRowRunner
 
     assert main(["train", "--iterations", "2", "--runs-dir", str(tmp_path), "--name", "r", *TINY]) == 0
     (run_dir,) = tmp_path.iterdir()
@@ -387,7 +387,7 @@ def test_a_resume_after_a_kill_logs_each_iteration_once(tmp_path):
 
 
 def test_torch_threads_auto_gives_the_update_the_faster_count_as_the_load_changes():
-    from croprl._threads import UpdateThreads
+    from croprl.sim.threads import UpdateThreads
 
     threads = UpdateThreads("auto", cores=2, probe_every=5)
     assert threads.candidates == (1, 2) and threads.rollout == 1
@@ -415,7 +415,7 @@ def test_torch_threads_auto_gives_the_update_the_faster_count_as_the_load_change
 
 def test_training_is_bit_identical_at_one_and_two_threads_and_logs_the_count(tmp_path, capsys):
     """What lets `auto` re-choose the count mid-run: it changes how fast a run goes, not what it learns."""
-    from croprl._threads import BIT_IDENTICAL_BATCH, UpdateThreads
+    from croprl.sim.threads import BIT_IDENTICAL_BATCH, UpdateThreads
 
     # 64 envs x 24 steps: mini-batches of 1536 row-map histories, big enough for PyTorch to use both threads
     sized = ("--num-envs", "64", "--set", "num_steps_per_env=24", "--set", "actor.hidden_dims=[128]")
@@ -426,7 +426,7 @@ def test_training_is_bit_identical_at_one_and_two_threads_and_logs_the_count(tmp
         for name, weights in one[key].items():
             assert torch.equal(weights, two[key][name]), name
     assert read_scalars(runs[2])["Perf/torch_threads"][1] == [2, 2]
-    with mock.patch("croprl._threads.usable_cores", return_value=2):
+    with mock.patch("croprl.sim.threads.usable_cores", return_value=2):
         auto = _train_tiny(tmp_path / "auto")
     assert "PyTorch threads auto: the update at 1 or 2" in capsys.readouterr().out
     assert yaml.safe_load((auto / "config.yaml").read_text())["torch_threads"] == "auto"
@@ -434,7 +434,7 @@ def test_training_is_bit_identical_at_one_and_two_threads_and_logs_the_count(tmp
     used = yaml.safe_load((auto / "torch_threads.yaml").read_text())
     assert used == {"setting": "auto", "rollout": 1, "updates_at": {1: 1, 2: 1}}
     # past the batch where counts stop being bit-identical, auto holds one count: a seed fixes the run
-    with mock.patch("croprl._threads.usable_cores", return_value=2):
+    with mock.patch("croprl.sim.threads.usable_cores", return_value=2):
         held, cpu = UpdateThreads.for_run(presets.resolve("paper")), UpdateThreads.for_run(presets.resolve("cpu"))
     assert held.batch == 4096 * 24 > BIT_IDENTICAL_BATCH and held.candidates == (1,)
     assert "held for a batch of 98304 samples" in held.describe()
@@ -446,7 +446,7 @@ def test_a_croprl_checkpoint_loads_in_plain_rsl_rl(tmp_path):
     """rsl-rl's own OnPolicyRunner.load (its `iter` and `infos` keys) takes croprl's latest.pt as it is."""
     from rsl_rl.runners import OnPolicyRunner
 
-    from croprl.runner import CropRowRunner
+    from croprl.learn.runner import CropRowRunner
 
     cfg = _tiny_config()
     trained = CropRowRunner(cfg, tmp_path)

@@ -10,11 +10,11 @@ import pytest
 import yaml
 
 from croprl import world as W
-from croprl.checkpoint import load_checkpoint, save_checkpoint
 from croprl.cli import main
-from croprl.controllers.policy import load_policy
-from croprl.robot import RobotConfig
+from croprl.policy.checkpoint import load_checkpoint, save_checkpoint
+from croprl.policy.controller import load_policy
 from croprl.world import load_world, make_world, world_from_dict
+from croprl.world.robot import RobotConfig
 
 TINY = ["--num-envs", "4", "--iterations", "1", "--set", "num_steps_per_env=4", "--set", "eval.trials=1",
         "--set", "eval.length=2.0", "--set", "final_eval.trials=0", "--set", "actor.hidden_dims=[16]",
@@ -98,7 +98,7 @@ def test_a_run_saves_its_whole_world_and_export_writes_its_values_whatever_the_d
 
 
 def test_a_checkpoint_without_a_world_tree_loads_with_a_warning_naming_the_defaults(tmp_path, capsys):
-    from croprl.sim2robot.random_policy import small_checkpoint
+    from croprl.learn.random_policy import small_checkpoint
 
     path = small_checkpoint(tmp_path / "new.pt")
     payload = load_checkpoint(path)

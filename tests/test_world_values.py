@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
-from croprl import presets
-from croprl.checkpoint import load_checkpoint
 from croprl.cli import main
+from croprl.learn import presets
+from croprl.policy.checkpoint import load_checkpoint
 from croprl.world import WORLDS, load_world, make_world, world_from_dict
 from croprl.yaml_io import MAX_ALIAS_NODES, load_yaml
 

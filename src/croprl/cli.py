@@ -11,15 +11,15 @@ import argparse
 import sys
 from pathlib import Path
 
-from croprl import presets
 from croprl.extras import install_hint, missing_extra
+from croprl.learn import presets
 
 
 def _scan(args) -> int:
     import numpy as np
 
     from croprl.deploy.atomic import atomic_write, check_writable
-    from croprl.scan_tool import check_image_path, draw_scan, take_scan
+    from croprl.sim.scan import check_image_path, draw_scan, take_scan
 
     out = Path(args.out)
     if out.suffix != ".npz":  # NumPy's own rule for a savez path, kept now that it writes to a handle
@@ -54,7 +54,7 @@ def _scan(args) -> int:
 
 
 def _bench(args) -> int:
-    from croprl.bench import run
+    from croprl.sim.bench import run
 
     sizes = tuple(int(s) for s in args.envs.split(","))
     run(sizes=sizes, as_json=args.json, steps=args.steps)
@@ -62,14 +62,14 @@ def _bench(args) -> int:
 
 
 def _train(args) -> int:
-    from croprl.train import run
+    from croprl.learn.train import run
 
     run(args)
     return 0
 
 
 def _export(args) -> int:
-    from croprl.export import export_policy
+    from croprl.learn.export import export_policy
 
     onnx_path, json_path = export_policy(args.policy, args.out)
     print(f"wrote {onnx_path} and {json_path}")
@@ -83,21 +83,21 @@ def _replay(args) -> int:
 
 
 def _eval(args) -> int:
-    from croprl.sweep import evaluate_from_args
+    from croprl.evaluate.sweep import evaluate_from_args
 
     evaluate_from_args(args)
     return 0
 
 
 def _report(args) -> int:
-    from croprl.report import build
+    from croprl.report.build import build
 
     build(args)
     return 0
 
 
 def _play(args) -> int:
-    from croprl.play import play
+    from croprl.evaluate.play import play
 
     overrides = {name: getattr(args, name) for name in ("frequency", "amplitude") if getattr(args, name) is not None}
     play(
@@ -119,6 +119,14 @@ def _world(args) -> int:
 
     print(yaml.safe_dump(load_world(args.world).to_dict(), sort_keys=False), end="")
     return 0
+
+
+def _physics(name: str) -> str:
+    """A physics backend's name; `batched`, the old `--engine` value, is the kinematic backend."""
+    name = {"batched": "kinematic"}.get(name, name)
+    if name not in ("kinematic", "mujoco"):
+        raise argparse.ArgumentTypeError(f"{name!r}: choose kinematic or mujoco")
+    return name
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -174,9 +182,13 @@ def build_parser() -> argparse.ArgumentParser:
         default="both",
         help="a policy's actions: sampled from its Gaussian (as the paper) and/or its mean",
     )
-    evaluate.add_argument("--engine", choices=("batched", "mujoco"), default="batched")
+    evaluate.add_argument(
+        "--physics", "--engine", dest="physics", type=_physics, default="kinematic", metavar="{kinematic,mujoco}",
+        help="the physics backend: croprl's kinematic model or MuJoCo's multibody (--engine, and its 'batched', "
+        "are the old names)",
+    )
     evaluate.add_argument("--device", default="cpu")
-    evaluate.add_argument("--out", help="output directory (default: eval/<name>-<world>-<engine>)")
+    evaluate.add_argument("--out", help="output directory (default: eval/<name>-<world>-<physics>)")
     evaluate.set_defaults(run=_eval)
 
     report = sub.add_parser("report", help="the paper's experiments as report/REPORT.md with its figures")

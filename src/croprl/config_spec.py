@@ -164,7 +164,7 @@ def part(cls: type) -> Spec:
     return Spec(PART, part=cls)
 
 
-# Seeds: the fields' seeds are int64 tensors (croprl.hashing hashes their two 32-bit halves), and
+# Seeds: the fields' seeds are int64 tensors (croprl.sim.hashing hashes their two 32-bit halves), and
 # torch's generators take nothing at or beyond 2**64
 SEED = whole(at_least=0, below=2**63)
 

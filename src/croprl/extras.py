@@ -21,7 +21,7 @@ def missing_extra(error: BaseException) -> str | None:
     """The extra whose module `error`, or the error it was raised from, failed to import; None if none's."""
     seen: BaseException | None = error
     while seen is not None:
-        # a wrapper such as croprl.sim2sim's "needs MuJoCo" names no module: the import that failed is its
+        # a wrapper such as croprl.sim.physics.mujoco's "needs MuJoCo" names no module: the import that failed is its
         # cause. Only a module that is not there counts: one that is there but broken keeps its traceback.
         if isinstance(seen, ModuleNotFoundError) and seen.name:
             return EXTRAS.get(seen.name.partition(".")[0])

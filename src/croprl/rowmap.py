@@ -16,7 +16,7 @@ This module is the one place phi is defined, for the simulator and the deployed 
 are phi one point, then one scan, at a time for a caster's kernel, and `row_map` applies the same
 arithmetic to NumPy arrays or PyTorch tensors. All of it is plain Python: the module imports without
 PyTorch and without Numba (the robot runtime has NumPy and onnxruntime only), and the simulator
-compiles the scalar functions into its kernels itself (`croprl.lidar.kernels`).
+compiles the scalar functions into its kernels itself (`croprl.sim.lidar.kernels`).
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 It reads what no robot knows (its true pose, its field's centre line and row spacing, and its own
 true lag, yaw gain, slip and yaw-rate state) and plans by sampling (model-predictive control): every
 control step it rolls each candidate yaw-rate plan forward through the robot's own dynamics
-(`croprl.robot.integrate`, each environment with its own numbers) and keeps the plan whose footprint
+(`croprl.sim.robot.integrate`, each environment with its own numbers) and keeps the plan whose footprint
 corners stay farthest inside the corridor. A field it cannot drive is beyond the robot, not beyond
 the policy; every table `croprl report` prints reads against its column.
 
@@ -19,9 +19,10 @@ from dataclasses import dataclass
 
 import torch
 
-from croprl import field as F
-from croprl import robot as R
 from croprl.controllers import Observation
+from croprl.sim import field as F
+from croprl.sim import robot as R
+from croprl.world.robot import OMEGA_MAX
 
 
 @dataclass(frozen=True)
@@ -67,13 +68,13 @@ class OraclePlanner:
     def __call__(self, observation: Observation) -> torch.Tensor:
         truth = observation.truth
         if truth is None:
-            raise ValueError("the oracle needs the env's true state: evaluate it through croprl.evaluation")
+            raise ValueError("the oracle needs the env's true state: evaluate it through croprl.evaluate.protocol")
         dt = observation.dt
         steps = max(1, round(self.cfg.horizon / dt))
         hold = max(1, min(steps, round(self.cfg.hold / dt)))
         robots = truth["robots"].to(torch.float64)
         n = robots.shape[0]
-        omega_max = robots[:, R.OMEGA_MAX]
+        omega_max = robots[:, OMEGA_MAX]
         if self.plan is None or self.plan.shape != (n, steps):
             self.plan = torch.zeros(n, steps, dtype=torch.float64, device=robots.device)
         plans = self._candidates(omega_max, steps, hold)  # (N, K, steps)

@@ -59,7 +59,7 @@ def failure_line(error: OSError, destination: str | Path | None = None) -> str:
 
 def _create(target: Path, suffix: str) -> Path:
     """A new empty file beside `target`: `.NAME.XXXXXXXX.tmp[suffix]` (a run's start clears those its
-    checkpoints/ holds after a kill, croprl.runner; elsewhere a kill may leave one). os.open with 0o666,
+    checkpoints/ holds after a kill, croprl.learn.runner; elsewhere a kill may leave one). os.open with 0o666,
     unlike mkstemp's 0o600, lets the umask decide, so the result is as readable as any other file the
     user writes (the robot's node may run as another user)."""
     target.parent.mkdir(parents=True, exist_ok=True)

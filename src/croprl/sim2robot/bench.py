@@ -17,8 +17,9 @@ import torch
 
 from croprl.deploy.bench import add_arguments, measure, pin_one_core, report
 from croprl.deploy.pointcloud2 import decode, encode
-from croprl.env import CropRowEnv
-from croprl.lidar import Lidar, LidarConfig
+from croprl.sim.env import CropRowEnv
+from croprl.sim.lidar import Lidar
+from croprl.world.lidar import LidarConfig
 
 
 def sim_clouds(count: int = 16, seed: int = 0) -> list[np.ndarray]:

@@ -22,15 +22,15 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from croprl import field as F
-from croprl.controllers.policy import load_policy
 from croprl.deploy.follower import RowFollower
 from croprl.deploy.recordings import write_bag
 from croprl.deploy.replay import replay
-from croprl.env import CropRowEnv, EnvConfig
-from croprl.evaluation import rollout
-from croprl.export import export_policy
-from croprl.lidar import Lidar
+from croprl.evaluate.protocol import rollout
+from croprl.learn.export import export_policy
+from croprl.policy.controller import load_policy
+from croprl.sim import field as F
+from croprl.sim.env import CropRowEnv, EnvConfig
+from croprl.sim.lidar import Lidar
 
 
 @dataclass
