@@ -27,10 +27,13 @@ import numpy as np
 import torch
 from tensordict import TensorDict
 
+from croprl.controllers import Controller
 from croprl.evaluate.protocol import evaluate_fields
 from croprl.learn.symmetry import mirror_actor_input
 from croprl.policy.controller import load_policy
+from croprl.policy_io import omega_of_action
 from croprl.ranges import as_pair
+from croprl.sim import field as F
 from croprl.world import load_world
 
 
@@ -47,12 +50,12 @@ class MirrorAveraged(torch.nn.Module):
         return 0.5 * (self.actor(obs) - self.actor(image))
 
 
-class Recording:
+class Recording(Controller):
     """A controller that keeps every action it returns ((steps, trials) once stacked)."""
 
     def __init__(self, controller):
         self.controller, self.actions = controller, []
-        self.row_map = controller.row_map  # the policy's own row map, which the evaluation draws for it
+        self.inputs = controller.inputs  # what the policy reads, which the evaluation builds its env for
 
     def reset(self, num_envs, device):
         self.actions = []
@@ -68,17 +71,13 @@ def anatomy(policy, world, args) -> None:
     amplitude, frequency, trials = args.amplitude, args.frequency, args.trials
     field = replace(world.field, amplitude=amplitude, frequency=frequency)
     recording = Recording(policy.controller(sampled=False))
-    result = evaluate_fields(
-        recording, world, {"field": field}, trials, args.length, args.seed, policy.history, policy.observation,
-        record=True,
-    )["field"]
+    result = evaluate_fields(recording, world, {"field": field}, trials, args.length, args.seed, record=True)["field"]
     poses = np.asarray(result["poses"])  # (steps, trials, 3), NaN once a trial ended
     actions = np.array(recording.actions)
     x, y, yaw = poses[..., 0], poses[..., 1], poses[..., 2]
-    slope = amplitude * frequency * np.cos(frequency * x)
-    lateral = y - amplitude * np.sin(frequency * x)
-    heading = yaw - np.arctan(slope)
-    curvature = -amplitude * frequency**2 * np.sin(frequency * x) / (1 + slope**2) ** 1.5  # > 0: turning left
+    lateral = y - F.sinusoid_centre(amplitude, frequency, x)
+    heading = yaw - np.arctan(F.sinusoid_slope(amplitude, frequency, x))
+    curvature = F.sinusoid_curvature(amplitude, frequency, x)  # > 0: turning left
     alive = ~np.isnan(x)
     success = [bool(ok) for ok in result["trials"]["success"]]
     driven, along = result["trials"]["path_length"].sum(), result["trials"]["distance"].sum()
@@ -102,7 +101,7 @@ def anatomy(policy, world, args) -> None:
         side, past = ("left", past_left) if past_left < past_right else ("right", past_right)
         sides[side] += 1
         window = slice(max(k - 10, 0), k + 1)
-        commanded = np.clip(actions[window, trial], -1, 1).mean() * omega_max
+        commanded = omega_of_action(actions[window, trial], omega_max).mean()
         wanted = (speed * curvature[window, trial]).mean()
         print(f"    trial {trial:2d}: ended at x {x[k, trial]:6.2f} m, {np.degrees(past):3.0f} deg past a {side} apex, "
               f"{np.degrees(heading[k, trial]):+5.1f} deg off the tangent; last second commanded "
@@ -125,7 +124,7 @@ def main(argv=None) -> int:
         parser.error("--frequency and --amplitude must be > 0: a straight row has no bends")
     policy = load_policy(args.policy)
     world = load_world(args.world)
-    row_map = policy.world.row_map  # what the actor reads, whichever world it drives in
+    row_map = policy.inputs.row_map  # what the actor reads, whichever world it drives in
     if args.mirror_average and abs(row_map.y_min + row_map.y_length / 2) > 1e-9:
         parser.error("--mirror-average needs a row map centred on the sensor's x axis")
     print(f"{args.policy}: {world.name} world, f = {args.frequency:g} rad/m, A = {args.amplitude:g} m, "
@@ -136,16 +135,13 @@ def main(argv=None) -> int:
     base = replace(world.field, amplitude=args.amplitude, frequency=args.frequency)
     variants = {f"{p:.2f} m plants": replace(base, plant_spacing=p) for p in (0.15, 0.25, 0.35)}
     variants.update({f"{r:.2f} m rows": replace(base, row_spacing=r) for r in (0.6, 0.7, 0.8, 0.9)})
-    results = evaluate_fields(
-        policy.controller(sampled=False), world, variants, args.trials, args.length, args.seed, policy.history,
-        policy.observation,
-    )
+    results = evaluate_fields(policy.controller(sampled=False), world, variants, args.trials, args.length, args.seed)
     for name, r in results.items():
         print(f"  {name}: {sum(bool(ok) for ok in r['trials']['success'])}/{args.trials}")
     if args.mirror_average:
         cells = (row_map.cells_x, row_map.cells_y)
         averaged = load_policy(args.policy)
-        averaged.actor = MirrorAveraged(averaged.actor, cells, averaged.last_command)
+        averaged.actor = MirrorAveraged(averaged.actor, cells, averaged.inputs.last_command)
         print("4. mirror-averaged actor: path and collisions")
         anatomy(averaged, world, args)
     return 0

@@ -26,7 +26,7 @@ for field_cfg in fields:
     seeds = F.sample_seeds([field_cfg], torch.arange(1), g)
     for x in (0.3, 12.7, 40.1):
         for dy, yaw in ((0.0, 0.0), (0.08, 0.15), (-0.1, -0.3)):
-            y = field_cfg.amplitude * np.sin(field_cfg.frequency * x) + dy
+            y = F.sinusoid_centre(field_cfg.amplitude, field_cfg.frequency, x) + dy
             points, _ = lidar.update(params, seeds, torch.tensor([[x, y, yaw]], dtype=torch.float64),
                                      torch.zeros(1, dtype=torch.int64))  # fmt: skip
             ours = np.linalg.norm(points[0].numpy().astype(np.float64), axis=1)

@@ -27,7 +27,7 @@ from tensordict import TensorDict
 from croprl.controllers import make_controller
 from croprl.evaluate.protocol import evaluate
 from croprl.policy.controller import load_policy
-from croprl.policy_io import actor_input
+from croprl.policy_io import omega_of_action
 from croprl.sim import field as F
 from croprl.sim.perception import Perception
 from croprl.world import load_world
@@ -58,7 +58,9 @@ def validation_by_shape(policy, trials: int, seed: int, geometry: dict) -> None:
 
 def steering_on_static_scans(policy) -> None:
     world = load_world("default")
-    omega_max = world.robot.omega_max
+    # what the policy's own robot turns at per unit action: the one it was trained on, not the default world's
+    omega_max = policy.world.robot.nominal().omega_max
+    inputs = policy.inputs
     print("steering on static scans of straight rows: commanded yaw rate (rad/s) at lateral offset (m)")
     print("  offset              " + " ".join(f"{y:+.2f}" for y in OFFSETS))
     for heading in (0.0, 0.2):
@@ -69,15 +71,16 @@ def steering_on_static_scans(policy) -> None:
             params, seeds = F.sample_params([rows], torch.arange(n), g), F.sample_seeds([rows], torch.arange(n), g)
             poses = torch.tensor([[10.0 + 3.0 * (k // len(OFFSETS)), OFFSETS[k % len(OFFSETS)], heading]
                                   for k in range(n)], dtype=torch.float64)
-            # the policy's own row map (its preprocessing), in the default world's fields and sensor
-            perception = Perception(replace(world, field=rows, row_map=policy.world.row_map), n, seed=0)
+            # the policy's own frames and row map (its preprocessing), in the default world's fields and sensor
+            perception = Perception(replace(world, field=rows, row_map=inputs.row_map), n, inputs.observation,
+                                    inputs.history, seed=0)
             perception.begin(params, seeds, poses)
             # a policy that reads its last action is probed as at an episode's start: it was 0
-            last = torch.zeros(n) if policy.last_command else None
-            obs = TensorDict({"policy": actor_input(perception.history.frames.float(), last)}, batch_size=[n])
+            obs = TensorDict({"policy": inputs.actor_input(perception.history.frames.float(), torch.zeros(n))},
+                             batch_size=[n])
             with torch.inference_mode():
                 action = policy.actor(obs).squeeze(1).numpy().reshape(PLACES, len(OFFSETS)).mean(0)
-            omega = action.clip(-1.0, 1.0) * omega_max
+            omega = omega_of_action(action, omega_max)
             print(f"  heading {heading:.1f}, {spacing:.2f} m " + " ".join(f"{w:+.2f}" for w in omega))
 
 

@@ -215,11 +215,11 @@ def row_end(dog: WatchdogConfig) -> None:
     for world_name in ("default", "clean"):
         world = make_world(world_name)
         _, env = full_scans(world, fields, "eval", envs, 0)
-        length, a, f = env.params[:, F.ROW_LENGTH], env.params[:, F.AMPLITUDE], env.params[:, F.FREQUENCY]
+        length = env.params[:, F.ROW_LENGTH]
         line = []
         for ahead in (3.0, 2.5, 2.0, 1.5, 1.0, 0.5, 0.0):
             x = length - ahead
-            poses = torch.stack((x, a * torch.sin(f * x), torch.atan(a * f * torch.cos(f * x))), 1)
+            poses = torch.stack((x, F.centre_y(env.params, x), torch.atan(F.centre_slope(env.params, x))), 1)
             points, _ = full_scans(world, fields, "eval", envs, 0, poses=poses)
             cells = [inspect(p, world, dog)["occupied"] for p in points]
             line.append(f"{ahead:.1f} m: {min(cells)} / {np.median(cells):.0f}")

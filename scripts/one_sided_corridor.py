@@ -34,7 +34,7 @@ from tensordict import TensorDict
 from croprl.deploy.corridor import CorridorBounds, CorridorCheck
 from croprl.deploy.watchdog import WatchdogConfig
 from croprl.policy.controller import load_policy
-from croprl.policy_io import FrameHistory, actor_input
+from croprl.policy_io import FrameHistory
 from croprl.rowmap import row_map
 from croprl.sim import field as F
 from croprl.sim.env import CropRowEnv, EnvConfig
@@ -64,11 +64,9 @@ def drive(loaded, world, scenario: str, envs: int, steps: int, seed: int) -> dic
         overrides["rows_per_side"] = 1
     if scenario == "missing row":
         overrides.update(rows_per_side=2, row_spacing=_scaled(world.field.row_spacing, spread))
-    world = replace(world, field=replace(world.field, **overrides), row_map=loaded.world.row_map)
-    env = CropRowEnv(
-        EnvConfig(num_envs=envs, world=world, history=loaded.history, last_command=loaded.last_command, mode="eval",
-                  expose_points=True, seed=seed)
-    )  # fmt: skip
+    inputs = loaded.inputs  # its frames and row map, whichever world it drives in
+    world = replace(world, field=replace(world.field, **overrides), row_map=inputs.row_map)
+    env = CropRowEnv(EnvConfig(num_envs=envs, world=world, inputs=inputs, mode="eval", expose_points=True, seed=seed))
     spacing = env.params[:, F.ROW_SPACING] / spread  # the field's row spacing: what the robot is told
     side = torch.where(torch.arange(envs) % 2 == 0, 1.0, -1.0).double()  # +1: the visible row on the left
     shift = {"corridor": 0.0, "outer lane": -1.0, "missing row": 0.25}[scenario]  # x the rows' spacing
@@ -82,16 +80,17 @@ def drive(loaded, world, scenario: str, envs: int, steps: int, seed: int) -> dic
     history, maps, omega, active, lateral = None, [], [], [], []
     for _ in range(steps):
         running = ~env.finished.clone()
-        frame = row_map(env.last_points.numpy(), loaded.world.row_map, spacing.numpy())
+        frame = row_map(env.last_points.numpy(), inputs.row_map, spacing.numpy())
         if history is None:
-            history = FrameHistory.filled(frame, loaded.history)
+            history = FrameHistory.filled(frame, inputs.history)
         else:
             history.push(frame)
-        obs = TensorDict({"policy": torch.from_numpy(actor_input(history.frames))}, batch_size=[envs])
+        last = env.last_action  # the env's, as training fed it (None for a policy that does not read it)
+        flat = inputs.actor_input(history.frames, None if last is None else last.numpy())
+        obs = TensorDict({"policy": torch.from_numpy(flat)}, batch_size=[envs])
         with torch.inference_mode():
             actions = controller(obs)
-        centre = env.params[:, F.AMPLITUDE] * torch.sin(env.params[:, F.FREQUENCY] * env.pose[:, 0])
-        lateral.append(((env.pose[:, 1] - centre) * side).numpy())
+        lateral.append((F.lateral_offset(env.params, env.pose[:, 0], env.pose[:, 1]) * side).numpy())
         maps.append(frame)
         omega.append((env.commanded_omega(actions) * side).numpy())
         active.append(running.numpy())

@@ -54,11 +54,11 @@ def measure(out: Path, part: str, controller_fn, world_name: str, fields: dict, 
         return json.loads(path.read_text())
     world = load_world(world_name)
     fields = {name: replace(world.field, **changes) for name, changes in fields.items()}
-    controller, history, observation = controller_fn(world)
+    controller = controller_fn(world)
     print(f"{part}: {world.name} world, {physics} physics, {len(fields)} fields x {trials} trials x {length:g} m",
           flush=True)
     start = time.time()
-    sweep = run_sweep({part: controller}, world, fields, trials, length, 0, history, observation, physics)
+    sweep = run_sweep({part: controller}, world, fields, trials, length, 0, physics=physics)
     counts = successes(sweep["results"][part])
     record = {"part": part, "world": world.name, "physics": physics, "trials": trials, "length": length,
               "successes": counts, "seconds": time.time() - start}
@@ -83,10 +83,10 @@ def main(argv=None) -> int:
               for name, f in table3_fields(load_world("default").field).items()}
 
     def policy_fn(sampled: bool):
-        return lambda world: (policy.controller(sampled=sampled, seed=0), policy.history, policy.observation)
+        return lambda world: policy.controller(sampled=sampled, seed=0)
 
     def oracle_fn(world):
-        return make_controller("oracle", world), 3, "row_map"
+        return make_controller("oracle", world)
 
     everywhere = {**table3, **HELD_OUT}
 
@@ -108,9 +108,8 @@ def main(argv=None) -> int:
             name: count for name, count in parts["oracle_default"]["successes"].items() if name in table3}}
     if "baseline" not in args.skip:
         baseline = load_policy(args.baseline)
-        parts["baseline_mean"] = part(
-            "baseline_mean", lambda w: (baseline.controller(sampled=False, seed=0), baseline.history,
-                                        baseline.observation), "default", table3)
+        parts["baseline_mean"] = part("baseline_mean", lambda w: baseline.controller(sampled=False, seed=0), "default",
+                                      table3)
 
     lines = [f"# Issue 13 targets: {args.policy}", "", f"{n} trials x {args.length:g} m per field, seed 0.", "",
              "| target | field | policy | needed | oracle | result |", "|---|---|---|---|---|---|"]

@@ -47,7 +47,7 @@ def main(argv=None) -> int:
         actor.eval()
         start = time.time()
         sweep = run_sweep({"deterministic": PolicyController.for_run(actor, cfg, sampled=False, seed=0)}, world, fields,
-                          args.trials, args.length, 0, cfg["env"]["history"], cfg["env"]["observation"])
+                          args.trials, args.length, 0)
         per_field = {name: round(r["summary"]["success"]["mean"] * args.trials)
                      for name, r in sweep["results"]["deterministic"].items()}
         points.append({"iteration": payload["iteration"], "wall_s": payload["wall_s"],

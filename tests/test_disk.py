@@ -100,7 +100,7 @@ def command(name: str, root: Path, inputs) -> tuple[list[str], Path | None, str 
                  "rendered frame"),
         "report": (["report", "--policy", inputs.checkpoint, "--no-history-policy", inputs.absent, "--robust-policy",
                     inputs.absent, "--logs", inputs.absent, *short, "--out", str(root / "report")],
-                   root / "report" / "sweeps" / "policy-default-batched" / "sweep.csv", "croprl report: policy"),
+                   root / "report" / "sweeps" / "policy-default-batched" / "sweep.csv", "croprl report: sweep 1 of"),
     }[name]
 
 

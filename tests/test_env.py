@@ -13,6 +13,8 @@ import pytest
 import torch
 from rsl_rl.env import VecEnv
 
+from croprl.policy_io import PolicyInputs
+from croprl.rowmap import RowMapConfig
 from croprl.sim import field as F
 from croprl.sim.env import CropRowEnv, EnvConfig
 from croprl.world import RewardConfig, make_world
@@ -92,7 +94,7 @@ def test_history_is_oldest_first_and_filled_with_the_first_map_after_reset():
 
 def test_history_length_follows_tau():
     """history = 1 is the paper's no-history setting: just the current map."""
-    env = make_env(2, history=1)
+    env = make_env(2, inputs=PolicyInputs(RowMapConfig(), history=1))
     obs, *_ = env.step(zeros(env))
     assert obs["policy"].shape == (2, 900)
     assert torch.equal(frames(obs)[:, 0], fresh_scan(env))
@@ -101,7 +103,7 @@ def test_history_length_follows_tau():
 def test_raw_point_observation():
     """observation='points' (no downsampling) gives tau * 7200 * 3 numbers, scaled to [-1, 1] and finite
     (misses are replaced, not NaN)."""
-    env = make_env(2, observation="points")
+    env = make_env(2, inputs=PolicyInputs(RowMapConfig(), observation="points"))
     for obs in (env.get_observations(), env.step(zeros(env))[0]):
         policy = obs["policy"]
         assert policy.shape == (2, TAU * 7200 * 3)
@@ -370,9 +372,7 @@ def test_bad_actions_raise_and_change_nothing(actions):
 @pytest.mark.parametrize(
     "kwargs, name",
     [
-        ({"history": 0}, "history"),
-        ({"history": 1.5}, "history"),
-        ({"observation": "voxels"}, "observation"),
+        ({"inputs": {"history": 3}}, "inputs"),  # its history and observation: PolicyInputs' own checks
         ({"mode": "test"}, "mode"),
         ({"num_envs": 0}, "num_envs"),
         ({"raw_scale": 0.0}, "raw_scale"),

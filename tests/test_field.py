@@ -315,3 +315,78 @@ def test_leaves_per_plant_may_be_a_range_of_growth_stages():
     assert len(counts) == 7 and counts.min() > 800  # every count from 0 to 6, about equally often
     with pytest.raises(ValueError, match="leaves_per_plant"):
         FieldConfig(leaves_per_plant=(3, 1))
+
+
+# ---------------------------------------------------------------------------------------------
+# The row's shape: centre line, slope and lateral offset, one definition for every caller
+# ---------------------------------------------------------------------------------------------
+
+
+def curved_fields() -> torch.Tensor:
+    """Eight fields: straight, the training field, a tight one and drawn ranges of f and A."""
+    cfgs = [FieldConfig(amplitude=0.0), FieldConfig(), FieldConfig(amplitude=0.35, frequency=2.6),
+            FieldConfig(amplitude=(0.1, 0.3), frequency=(1.0, 3.0))]  # fmt: skip
+    return F.sample_params(cfgs, torch.arange(8), torch.Generator().manual_seed(1))
+
+
+def test_the_centre_line_is_the_kernels_centre_line_for_numbers_arrays_and_tensors():
+    """Plain numbers give exactly the compiled kernels' `centre_line` (both are libm's sin); NumPy
+    arrays and tensors agree with it to two ulps (PyTorch's vectorized sin may round the last bit of
+    sin, and the product with A rounds once more)."""
+    params = curved_fields()
+    x = torch.linspace(-5.0, 120.0, 501, dtype=torch.float64).expand(8, -1).contiguous()
+    kernel = np.array([[F.centre_line(float(p[F.AMPLITUDE]), float(p[F.FREQUENCY]), float(v)) for v in row]
+                       for p, row in zip(params, x, strict=True)])  # fmt: skip
+    numbers = np.array([[F.sinusoid_centre(float(p[F.AMPLITUDE]), float(p[F.FREQUENCY]), float(v)) for v in row]
+                        for p, row in zip(params, x, strict=True)])  # fmt: skip
+    assert np.array_equal(numbers, kernel)
+    arrays = F.centre_y(params.numpy(), x.numpy())
+    tensors = F.centre_y(params, x)
+    assert isinstance(arrays, np.ndarray) and isinstance(tensors, torch.Tensor) and tensors.shape == (8, 501)
+    np.testing.assert_array_max_ulp(arrays, kernel, maxulp=2)
+    np.testing.assert_array_max_ulp(tensors.numpy(), arrays, maxulp=2)
+    assert (tensors[0] == 0).all()  # the straight field
+
+
+def test_each_field_owns_its_leading_index_whatever_the_shape_of_x():
+    """x (N, ...) is read per field: field n's centre line at every x[n, ...], as `torch_plants` asks."""
+    params = curved_fields()
+    x = torch.rand(8, 3, 4, dtype=torch.float64, generator=torch.Generator().manual_seed(2)) * 50
+    batched = F.centre_y(params, x)
+    for n in range(8):
+        assert torch.equal(batched[n], F.sinusoid_centre(params[n, F.AMPLITUDE], params[n, F.FREQUENCY], x[n]))
+    assert torch.equal(F.centre_y(params, x[:, 0, 0]), batched[:, 0, 0])
+
+
+def test_the_slope_is_the_centre_lines_derivative():
+    """centre_slope matches a central finite difference of centre_y, in PyTorch and in NumPy."""
+    params = curved_fields()
+    x = torch.linspace(0.0, 30.0, 301, dtype=torch.float64).expand(8, -1)
+    h = 1e-6
+    for p, at in ((params, x), (params.numpy(), x.numpy())):
+        difference = (F.centre_y(p, at + h) - F.centre_y(p, at - h)) / (2 * h)
+        np.testing.assert_allclose(F.centre_slope(p, at), difference, rtol=0, atol=1e-8)
+    assert F.centre_slope(params, x).abs().max() > 0.9  # the tight field's rows lean by 42 deg
+
+
+def test_lateral_offset_puts_every_row_at_its_half_spacing():
+    """Without jitter a plant of row j lies (j + 0.5) row_spacing left of its field's centre line."""
+    cfg = FieldConfig(jitter=0.0, amplitude=0.2, frequency=1.8, row_spacing=0.76, plant_spacing=0.2)
+    p = plants(cfg, 3, range(-3, 3), range(0, 200))
+    offset = F.lateral_offset(params_of(cfg), p["x"], p["y"])
+    expected = ((torch.arange(-3, 3, dtype=torch.float64) + 0.5) * 0.76).view(1, -1, 1).expand_as(offset)
+    np.testing.assert_allclose(offset, expected, rtol=0, atol=1e-12)
+    pose = torch.tensor([[2.0, 0.1], [7.5, -0.3]], dtype=torch.float64)
+    two = params_of(cfg, FieldConfig(amplitude=0.0))
+    left = F.lateral_offset(two, pose[:, 0], pose[:, 1])
+    assert torch.equal(left, torch.stack((0.1 - 0.2 * torch.sin(torch.tensor(3.6, dtype=torch.float64)),
+                                          torch.tensor(-0.3, dtype=torch.float64))))  # fmt: skip
+
+
+def test_the_curvature_peaks_at_a_f_squared_turning_right_then_left():
+    """At phase 90 deg the row bends right (curvature -A f^2, the slope 0), at 270 deg left."""
+    a, f = 0.2, 1.8
+    apexes = np.array([0.5, 1.5]) * math.pi / f
+    np.testing.assert_allclose(F.sinusoid_curvature(a, f, apexes), [-a * f**2, a * f**2], rtol=1e-12)
+    np.testing.assert_allclose(F.sinusoid_slope(a, f, apexes), 0.0, atol=1e-15)
+    assert F.sinusoid_curvature(0.0, f, 1.0) == 0.0

@@ -12,11 +12,14 @@ import torch
 from PIL import Image
 
 from croprl.cli import main
+from croprl.controllers import Controller
 from croprl.evaluate.play import play
 from croprl.evaluate.protocol import evaluate_fields
 from croprl.policy.checkpoint import CheckpointError, save_checkpoint
 from croprl.policy.controller import load_policy
+from croprl.policy_io import PolicyInputs
 from croprl.report import figures
+from croprl.rowmap import RowMapConfig
 from croprl.world import make_world
 
 PNG_LIMIT = 300_000  # bytes: figures go into reports and the repository
@@ -43,31 +46,32 @@ def checkpoint(tmp_path_factory):
     return save_checkpoint({"actor_state_dict": actor.state_dict(), "config": cfg, "iteration": 0}, path)
 
 
-class StraightAhead:
-    """Zero yaw rate, from a tau = 1 observation: a controller that carries its own `history`."""
+class StraightAhead(Controller):
+    """Zero yaw rate, from a tau = 1 observation: a controller that says what it reads."""
 
-    history = 1
+    inputs = PolicyInputs(RowMapConfig(), history=1)
 
     def __init__(self):
         self.widths = set()
 
-    def __call__(self, obs):
-        self.widths.add(obs["policy"].shape[1])
-        return torch.zeros(obs["policy"].shape[0], 1)
+    def __call__(self, observation):
+        policy = observation.policy["policy"]
+        self.widths.add(policy.shape[1])
+        return torch.zeros(policy.shape[0], 1)
 
 
 def test_trajectory_figure_returns_the_evaluation_statistics(checkpoint, tmp_path):
     world = make_world("clean")
     loaded = load_policy(checkpoint)
     straight = StraightAhead()
-    controllers = {"untrained (tau=3)": (loaded.controller(False), loaded.history), "straight ahead": straight}
+    controllers = {"untrained (tau=3)": loaded.controller(False), "straight ahead": straight}
     stats = figures.trajectory_figure(controllers, world, tmp_path / "traj.png", trials=2, length=2.0, seed=3)
     _assert_png(tmp_path / "traj.png")
     assert set(stats) == set(controllers)
     assert list(stats["straight ahead"]) == ["straight", "curved (f=1.8, A=0.20)"]
     assert straight.widths == {1 * 30 * 30}  # the controller's own tau, not the default 3
     # the same numbers evaluate_fields gives for the same seed
-    curved = evaluate_fields(loaded.controller(False), world, {"c": world.field}, 2, 2.0, 3, history=loaded.history)
+    curved = evaluate_fields(loaded.controller(False), world, {"c": world.field}, 2, 2.0, 3)
     summary = curved["c"]["summary"]
     got = stats["untrained (tau=3)"]["curved (f=1.8, A=0.20)"]
     assert got["mean_distance"] == pytest.approx(summary["distance"]["mean"])
@@ -78,15 +82,17 @@ def test_trajectory_figure_returns_the_evaluation_statistics(checkpoint, tmp_pat
             assert 0.0 <= s["mean_distance"] <= 2.0 and 0.0 <= s["success"] <= 1.0 and s["rms_lateral"] >= 0.0
 
 
-def test_trajectory_figure_takes_custom_fields_and_loaded_policies(checkpoint, tmp_path):
+def test_trajectory_figure_takes_custom_fields_and_sampled_policies(checkpoint, tmp_path):
     world = make_world("clean")
     fields = {"f=2.6": replace(world.field, frequency=2.6)}
-    controllers = {"s": StraightAhead(), "loaded": load_policy(checkpoint)}
+    controllers = {"s": StraightAhead(), "loaded": load_policy(checkpoint).controller(sampled=True)}
     stats = figures.trajectory_figure(controllers, world, tmp_path / "t.png", trials=1, length=1.0, fields=fields)
     assert list(stats["s"]) == ["f=2.6"] and list(stats["loaded"]) == ["f=2.6"]
     _assert_png(tmp_path / "t.png", min_width=300)
     with pytest.raises(ValueError):
         figures.trajectory_figure({}, world, tmp_path / "none.png")
+    with pytest.raises(ValueError, match="LoadedPolicy is not a croprl.controllers.Controller"):
+        figures.trajectory_figure({"a policy, not its controller": load_policy(checkpoint)}, world, tmp_path / "p.png")
 
 
 def test_distance_boxplots_against_frequency_and_amplitude(tmp_path):

@@ -1,11 +1,13 @@
 """The Gymnasium adapter: spaces, NEXT_STEP autoreset, and Gymnasium's contract (the env checker's
-checks that apply to a vector env, RecordEpisodeStatistics, reset_mask, close)."""
+checks that apply to a vector env, RecordEpisodeStatistics, reset_mask, close), and how Gymnasium's
+users reach it: gym.make_vec, render() and RecordVideo, NumpyToTorch."""
 
 from __future__ import annotations
 
 from copy import deepcopy
 from dataclasses import replace
 from itertools import combinations
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -14,6 +16,8 @@ from gymnasium.utils import env_checker
 from gymnasium.utils.passive_env_checker import data_shares_objects
 from gymnasium.wrappers.vector import RecordEpisodeStatistics
 
+from croprl.policy_io import PolicyInputs
+from croprl.rowmap import RowMapConfig
 from croprl.sim.gym_env import EPISODE_KEY, CropRowVectorEnv
 from croprl.world import make_world
 from croprl.world.field import FieldConfig
@@ -63,7 +67,7 @@ def test_a_few_hundred_steps_through_gymnasium():
 
 
 def test_an_actor_that_reads_its_last_action_gets_it_in_its_observation_space():
-    env = make(last_command=True)
+    env = make(inputs=PolicyInputs(RowMapConfig(), last_command=True))
     obs, _ = env.reset(seed=3)
     assert obs.shape == (N, 2701) and env.single_observation_space.low[-1] == -1.0
     obs, *_ = env.step(np.full((N, 1), -0.4, np.float32))
@@ -172,3 +176,104 @@ def test_a_closed_env_raises():
         env.step(actions(1)[0])
     with pytest.raises(gym.error.ClosedEnvironmentError):
         env.reset()
+
+
+# -- gym.make_vec, render, and Gymnasium's wrappers ----------------------------------------------
+
+
+def test_make_vec_builds_it_in_a_world_with_a_preset_s_env_settings():
+    envs = gym.make_vec("croprl/CropRow-v0", num_envs=3, world="clean", preset="no-history")
+    assert isinstance(envs, CropRowVectorEnv) and envs.num_envs == 3 and envs.spec.id == "croprl/CropRow-v0"
+    assert envs.env.world.name == "clean" and envs.single_observation_space.shape == (900,)  # tau = 1
+    robust = gym.make_vec("croprl/CropRow-v0", num_envs=2, preset="robust", last_command=True)
+    assert robust.env.world.name == "robust" and robust.single_observation_space.shape == (2701,)
+    mine = make_world("clean")
+    assert gym.make_vec("croprl/CropRow-v0", num_envs=1, world=mine).env.world == mine
+    with pytest.raises(ValueError, match="unknown preset 'fast'"):
+        gym.make_vec("croprl/CropRow-v0", preset="fast")
+    with pytest.raises(ValueError, match="unknown world 'moon'"):
+        gym.make_vec("croprl/CropRow-v0", world="moon")
+
+
+def test_make_vec_s_module_prefix_imports_and_registers_it(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import gymnasium as gym\n"
+        "envs = gym.make_vec('croprl.sim.gym_env:croprl/CropRow-v0', num_envs=2, world='clean')\n"
+        "print(envs.num_envs, envs.single_observation_space.shape)\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert out.returncode == 0 and out.stdout.splitlines()[-1] == "2 (2700,)", out.stderr
+
+
+def test_render_draws_each_environment_s_top_view_as_rgb():
+    env = make(render_mode="rgb_array")
+    assert env.metadata["render_modes"] == ["rgb_array"] and env.metadata["render_fps"] == 10
+    env.reset(seed=0)
+    frames = env.render()
+    assert len(frames) == N and frames[0].shape == (288, 360, 3) and frames[0].dtype == np.uint8
+    first = frames[0]
+    for action in actions(5):
+        env.step(action)
+    later = env.render()
+    assert np.array_equal(frames[0], first)  # a render is the state it was called in, whenever it is read
+    assert not np.array_equal(later[0], first) and not np.array_equal(later[1], later[0])
+    assert len(frames[-2:]) == 2 and np.array_equal(frames[-N], first)
+    assert (first != 255).any(axis=2).mean() > 0.05  # stalks, hits, the robot and the axes: not a blank page
+
+
+def test_render_without_a_render_mode_warns_and_a_wrong_one_is_refused():
+    env = make()
+    env.reset(seed=0)
+    with pytest.warns(UserWarning, match="render_mode"):
+        assert env.render() is None
+    with pytest.raises(ValueError, match="render_mode must be None or one of rgb_array, got 'human'"):
+        make(render_mode="human")
+
+
+def test_record_video_records_env_0_s_first_episode(tmp_path, monkeypatch):
+    """With MoviePy installed, an .mp4; without it a stand-in for its clip receives what would be written."""
+    import importlib.util
+    import sys
+    import types
+
+    from gymnasium.wrappers.vector import RecordVideo
+
+    clips = []
+    if importlib.util.find_spec("moviepy") is None:
+
+        class ImageSequenceClip:
+            def __init__(self, frames, fps):
+                clips.append((np.array(frames), fps))
+
+            def write_videofile(self, path, logger=None):
+                Path(path).write_bytes(b"")
+
+        for name in ("moviepy", "moviepy.video", "moviepy.video.io", "moviepy.video.io.ImageSequenceClip"):
+            monkeypatch.setitem(sys.modules, name, types.ModuleType(name))
+        sys.modules["moviepy.video.io.ImageSequenceClip"].ImageSequenceClip = ImageSequenceClip
+    env = make(render_mode="rgb_array")
+    folder = tmp_path / "videos"
+    recorded = RecordVideo(env, str(folder), record_first_only=True, episode_trigger=lambda episode: episode == 0)
+    recorded.reset(seed=0)
+    for action in actions(40):  # past env 0's first episode (at most 30 steps)
+        recorded.step(action)
+    recorded.close()
+    assert [p.name for p in folder.iterdir()] == ["rl-video-episode-0.mp4"]
+    if clips:
+        ((frames, fps),) = clips
+        assert fps == 10 and frames.dtype == np.uint8 and frames.shape[1:] == (288, 360, 3)  # even sides, for codecs
+        assert 2 <= len(frames) <= 31 and not np.array_equal(frames[0], frames[-1])
+
+
+def test_numpy_to_torch_wraps_it():
+    import torch
+    from gymnasium.wrappers.vector import NumpyToTorch
+
+    env = NumpyToTorch(make())
+    obs, _ = env.reset(seed=0)
+    assert isinstance(obs, torch.Tensor) and obs.shape == (N, 2700)
+    obs, reward, terminated, truncated, _ = env.step(torch.zeros(N, 1))
+    assert isinstance(reward, torch.Tensor) and reward.shape == (N,) and terminated.dtype == torch.bool

@@ -12,13 +12,13 @@ import torch
 from croprl.deploy.config import DeployConfig, DeployConfigError
 from croprl.deploy.follower import RowFollower
 from croprl.deploy.recordings import read_scans
-from croprl.evaluate.protocol import rollout
+from croprl.evaluate.protocol import evaluation_env, rollout
 from croprl.learn import presets
 from croprl.learn.export import export_policy
 from croprl.learn.random_policy import small_checkpoint
 from croprl.learn.symmetry import mirror
 from croprl.policy.controller import PolicyController, load_policy
-from croprl.policy.run_config import build_actor, make_env, observation_size
+from croprl.policy.run_config import build_actor, inputs_of, make_env, observation_size
 from croprl.policy_io import actor_input, omega_of_action
 from croprl.sim.env import CropRowEnv, EnvConfig
 from croprl.sim2robot.parity import compare, record_sim
@@ -42,32 +42,34 @@ def test_the_training_observation_ends_in_the_last_action_clipped_and_0_after_a_
 
 
 def test_evaluation_hands_the_actor_what_training_would_have():
-    """The controller keeps the last action itself (as the robot's runtime does): its inputs are the
-    ones an env that appends the last action builds, step for step."""
+    """Evaluation's env is built from the controller's inputs, so the last action is appended where
+    training appends it (the env): the actor reads its maps, then the action it chose a step before
+    (0 at the start), clipped."""
     cfg = _cfg()
     torch.manual_seed(0)
     actor = build_actor(cfg).eval()
-    world = make_world("default")
-    appends = CropRowEnv(EnvConfig(num_envs=3, world=world, mode="eval", last_command=True, seed=5))
-    maps_only = CropRowEnv(EnvConfig(num_envs=3, world=world, mode="eval", seed=5))
-    controller = PolicyController(actor, sampled=True, seed=2, last_command=True)
+    controller = PolicyController.for_run(actor, cfg, sampled=True, seed=2)
+    assert controller.inputs == inputs_of(cfg) and controller.inputs.last_command
+    env, _ = evaluation_env(controller, make_world("default"), {"f": make_world("default").field}, 3, 10.0, 5)
+    assert env.inputs == controller.inputs
     seen = []
     actor.register_forward_pre_hook(lambda module, args: seen.append(args[0]["policy"].clone()))
-    steps = list(rollout(maps_only, controller, max_steps=12))
-    want = appends.get_observations()["policy"]
+    steps = list(rollout(env, controller, max_steps=12))
+    assert len(seen) == len(steps) == 12 and seen[0].shape == (3, 2701) and (seen[0][:, -1] == 0).all()
     for step, got in zip(steps, seen, strict=True):
-        torch.testing.assert_close(got, want)
-        want, *_ = appends.step(step.actions)
-        want = want["policy"]
+        assert torch.equal(got[:, :-1], actor_input(step.observation.row_maps))  # the maps, oldest first
+    for before, now in zip(steps, seen[1:], strict=False):
+        assert torch.equal(now[:, -1], before.actions.reshape(-1).clip(-1.0, 1.0))  # bit for bit
     assert any((got[:, -1] != 0).any() for got in seen[1:])  # the actions did reach the input
 
 
-def test_a_controller_that_was_not_reset_says_so():
+def test_a_controller_handed_observations_without_its_last_action_says_so():
     actor = build_actor(_cfg()).eval()
-    env = CropRowEnv(EnvConfig(num_envs=2, world=make_world("default"), mode="eval"))
-    controller = PolicyController(actor, sampled=False, last_command=True)
-    with pytest.raises(RuntimeError, match="reset"):
-        controller(env.get_observations())
+    maps_only = CropRowEnv(EnvConfig(num_envs=2, world=make_world("default"), mode="eval"))
+    controller = PolicyController.for_run(actor, _cfg(), sampled=False)
+    reads = r"reads 2701 numbers \(3 row maps and its last action\), the observation holds 2700"
+    with pytest.raises(ValueError, match=reads):
+        controller(maps_only.get_observations())
 
 
 def test_the_mirror_mirrors_the_maps_and_negates_the_last_action():
@@ -96,7 +98,8 @@ def exported(tmp_path_factory):
 def test_the_export_says_the_policy_reads_its_last_action(exported):
     checkpoint, _, json_path, _ = exported
     config = DeployConfig.read(json_path)
-    assert load_policy(checkpoint).last_command and config.last_command
+    assert load_policy(checkpoint).inputs.last_command and config.last_command
+    assert config.inputs == load_policy(checkpoint).inputs  # the robot reads what the simulator's policy read
     assert config.observation_size == 2701
 
 

@@ -132,6 +132,49 @@ def test_numba_and_torch_backends_are_identical(world_noise, tilted):
         assert differs == [False, True, True, True, False, True]
 
 
+needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device (scripts/gpu_check.sh)")
+
+
+def assert_caster_gives_the_kernels_scans(device: str, num_envs: int, cfg: LidarConfig, tilted: bool):
+    """The dense caster on `device` against the Numba kernel on the CPU: the same points to the last
+    bit (or a message saying how many differ, and by how much) and the same row maps, whole and culled."""
+    params, seeds = make_fields(FieldConfig(frequency=2.6, gap_prob=0.1), num_envs)
+    poses = corridor_poses(num_envs, 0.2, 2.6)
+    keys = torch.arange(num_envs) * 11 + 3
+    tilt = None
+    if tilted:  # every third sensor level, the others rolled and pitched by up to 10 deg
+        tilt = random_tilts(num_envs, 10.0, seed=3)
+        tilt[::3] = torch.eye(3, dtype=torch.float64)
+    roi = RowMapConfig()
+    p_kernel, m_kernel = Lidar(cfg).update(params, seeds, poses, keys, row_map=roi, backend="numba", tilt=tilt)
+    caster = Lidar(cfg, device=device)
+    on_device = [t.to(device) for t in (params, seeds, poses, keys)]
+    tilt_on_device = tilt.to(device) if tilted else None
+    p_cast, m_cast = caster.update(*on_device, row_map=roi, backend="torch", tilt=tilt_on_device)
+    p_cast, m_cast = p_cast.cpu(), m_cast.cpu()
+    one_sided = torch.isnan(p_kernel).any(-1) != torch.isnan(p_cast).any(-1)
+    both = ~torch.isnan(p_kernel).any(-1) & ~one_sided
+    differ = p_kernel[both] != p_cast[both]
+    worst = (p_kernel[both] - p_cast[both]).abs().max().item() if both.any() else 0.0
+    assert not one_sided.any() and not differ.any(), (
+        f"on {device}: {int(one_sided.sum())} returns on one caster only, {int(differ.sum())} coordinates "
+        f"of {int(both.sum())} returns differ, by up to {worst:.3g} m"
+    )
+    assert torch.equal(m_kernel, m_cast)
+    _, m_culled = caster.update(*on_device, row_map=roi, points=False, backend="torch", tilt=tilt_on_device)
+    assert torch.equal(m_kernel, m_culled.cpu())
+
+
+@needs_cuda
+@pytest.mark.parametrize("tilted", [False, True], ids=["level", "mixed-tilts"])
+def test_the_cuda_caster_gives_the_cpu_kernels_scans_to_the_last_bit(tilted):
+    """The GPU trains on the scans the CPU evaluates on: 64 full-range (100 m) noisy scans of a curved
+    field with gaps, from level sensors or a mix of level and tilted ones, cast on CUDA, are the Numba
+    kernel's to the last bit. Without CUDA, test_numba_and_torch_backends_are_identical makes the same
+    comparison on PyTorch's CPU path."""
+    assert_caster_gives_the_kernels_scans("cuda", 64, LidarConfig(), tilted)
+
+
 def test_an_identity_tilt_is_the_level_scan_exactly():
     """Zero roll and pitch are the identity, and an identity tilt casts the level path: the same
     points as no tilt at all, on both backends."""

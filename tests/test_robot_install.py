@@ -50,7 +50,7 @@ class RobotInstall:
     def find_spec(self, name, path=None, target=None):
         top = name.partition(".")[0]
         simulator_side = ROBOT is not None and top == "croprl" and name not in ROBOT
-        if top in LIBRARIES or (simulator_side and not name.startswith("croprl.deploy.")):
+        if top in LIBRARIES or (simulator_side and not name.startswith(("croprl.deploy.", "croprl.world."))):
             raise ModuleNotFoundError(f"No module named {{name!r}} (not in a robot install)", name=name)
         return None
 
@@ -133,6 +133,29 @@ def test_simulator_commands_name_the_extra_in_one_line(robot, command):
     name = command.split()[0]
     assert out.returncode == 2 and out.stdout == ""
     assert out.stderr == f'croprl {name}: needs the simulator; install it with: pip install "croprl[sim]"\n'
+
+
+@pytest.mark.parametrize("install", [False, True], ids=["package", "install"])
+def test_croprl_world_prints_and_checks_a_world_without_the_simulator(robot, tmp_path, install):
+    *_, run = robot
+    out = run("-m", "croprl.cli", "world", "default", install=install)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("name: default\nfield:\n") and "lidar:" in out.stdout
+    mine = tmp_path / "my.yaml"
+    mine.write_text(out.stdout.replace("name: default", "name: mine", 1))
+    out = run("-m", "croprl.cli", "world", str(mine), install=install)
+    assert out.returncode == 0 and out.stdout.startswith("name: mine\n"), out.stderr
+    mine.write_text(mine.read_text().replace("row_spacing: 0.7", "row_spacing: -1.0", 1))
+    out = run("-m", "croprl.cli", "world", str(mine), install=install)
+    assert out.returncode == 2 and out.stdout == "" and len(out.stderr.splitlines()) == 1
+    assert "row_spacing" in out.stderr
+
+
+def test_the_robot_install_declares_what_croprl_world_reads_and_writes_yaml_with():
+    import tomllib
+
+    project = tomllib.loads((SRC.parents[1] / "pyproject.toml").read_text())["project"]
+    assert any(dep.lower().startswith("pyyaml") for dep in project["dependencies"])
 
 
 # -- statically: what the robot's modules import, anywhere in them ---------------------------------

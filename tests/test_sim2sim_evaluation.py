@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from croprl.controllers import Controller
 from croprl.evaluate.protocol import evaluate_fields as batched
 from croprl.world import make_world
 from croprl.world.field import FieldConfig
@@ -22,11 +23,9 @@ WORLD = make_world("default")
 FIELDS = {"straight": FieldConfig(amplitude=0.0), "curved": FieldConfig(frequency=2.2)}
 
 
-class Blind:
+class Blind(Controller):
     """Drives straight ahead whatever it senses: on a curved row it hits a stalk, at a place
     fixed by the field and the start alone."""
-
-    needs_points = False
 
     def reset(self, num_envs, device):
         self.calls = 0
@@ -37,11 +36,9 @@ class Blind:
         return torch.zeros(observation.row_maps.shape[0], 1)
 
 
-class CentreLine:
+class CentreLine(Controller):
     """A test controller that cheats: it steers from the true corridor geometry in the env's
     "privileged" observation (offset, heading error, centre line ahead), not from the LiDAR."""
-
-    needs_points = False
 
     def reset(self, num_envs, device):
         pass

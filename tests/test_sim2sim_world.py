@@ -13,6 +13,7 @@ from croprl.world import make_world
 
 mujoco = pytest.importorskip("mujoco")
 
+from croprl.controllers import make_controller  # noqa: E402
 from croprl.evaluate.protocol import evaluate_fields  # noqa: E402
 from croprl.sim.physics.mujoco.geometry import LEAF_THICKNESS, field_world_xml, leaf_boxes  # noqa: E402
 from croprl.sim.physics.mujoco.model import RobotModelConfig  # noqa: E402
@@ -106,4 +107,5 @@ def test_without_mujoco_the_error_names_the_extra(monkeypatch):
     with pytest.raises(ImportError, match=r"pip install 'croprl\[mujoco\]'"):
         require_mujoco()
     with pytest.raises(ImportError, match=r"croprl\[mujoco\]"):  # before any work
-        evaluate_fields(None, make_world(), {"field": FieldConfig()}, physics="mujoco")
+        evaluate_fields(make_controller("geometric", make_world()), make_world(), {"field": FieldConfig()},
+                        physics="mujoco")

@@ -16,8 +16,28 @@ def test_table3_is_the_papers_ten_fields_with_their_values():
     pairs = {(f.frequency, f.amplitude) for f in fields.values()}
     assert (2.6, 0.20) in pairs and (1.8, 0.24) in pairs and (0.0, 0.0) in pairs
     for field in fields.values():
-        assert S.paper_values(field) is not None
-    assert S.paper_values(fields["f=2.4, A=0.20"])[0] == 21.05
+        assert S.paper_values(field, FieldConfig()) is not None
+    assert S.paper_values(fields["f=2.4, A=0.20"], FieldConfig())[0] == 21.05
+
+
+def test_the_papers_values_stand_only_beside_table_3s_fields():
+    """Table 3's fields are the world's own field with the table's (f, A) and nothing else changed: a field
+    with more jitter or more leaves is another field, whatever its f and A, and gets no paper value."""
+    from croprl.world import make_world
+
+    base = FieldConfig()
+    fields = S.parse_fields("f=2.0,A=0.2; f=2.0,A=0.2,jitter=0.06; f=2.0,A=0.2,leaves=10; f=2.0,A=0.25", base)
+    papers = [S.paper_values(f, base) for f in fields.values()]
+    assert papers[0][0] == 44.99 and papers[1:] == [None, None, None]  # the last is no (f, A) of the table's
+    assert S.paper_values(FieldConfig(frequency=2.0 + 1e-12, amplitude=0.2), base)[0] == 44.99  # float tolerance
+    assert S.paper_values(FieldConfig(frequency=3.0, amplitude=0.0), base)[0] == 100.0  # A = 0: the straight row
+    clean = make_world("clean").field  # bare stalks: the clean world's own field, so its Table 3 is the paper's
+    assert all(S.paper_values(f, clean) is not None for f in S.table3_fields(clean).values())
+    assert S.paper_values(S.table3_fields(base)["straight"], clean) is None  # leaves, judged in the clean world
+    wide = FieldConfig(row_spacing=0.9)  # a world of 0.9 m rows is not the plantation the paper measured
+    assert all(S.paper_values(f, wide) is None for f in S.table3_fields(wide).values())
+    ranged = FieldConfig(frequency=(1.8, 2.6))
+    assert S.paper_values(ranged, ranged) is None
 
 
 def test_field_lists_from_the_command_line():
@@ -25,7 +45,7 @@ def test_field_lists_from_the_command_line():
     assert list(fields) == ["straight", "f=2.0, A=0.2", "row_spacing=0.8", "gaps=0.2"]
     assert fields["row_spacing=0.8"].row_spacing == 0.8
     assert fields["gaps=0.2"].gap_prob == 0.2
-    assert S.paper_values(fields["row_spacing=0.8"]) is None  # not a field of the paper's table
+    assert S.paper_values(fields["row_spacing=0.8"], FieldConfig()) is None  # not a field of the paper's table
     bad_lists = (("", "empty"), ("q=3", "cannot read"), ("f=fast", "not a number"), ("spacing=-1", "row_spacing"))
     for bad, message in bad_lists:
         with pytest.raises(ValueError, match=message):
@@ -82,14 +102,14 @@ def test_a_policy_judged_in_another_world_reads_its_own_row_map(tmp_path):
     checkpoint = small_checkpoint(tmp_path / "policy.pt", row_map={"spacing_reference": 0.70})
     controller = load_policy(checkpoint).controller(sampled=False)
     judge = make_world("clean")
-    assert judge.row_map.spacing_reference is None and controller.row_map.spacing_reference == 0.70
+    own = controller.inputs.row_map
+    assert judge.row_map.spacing_reference is None and own.spacing_reference == 0.70
     fields = {"0.90 m rows": FieldConfig(row_spacing=0.90, amplitude=0.0)}
-    env, _ = evaluation_env(controller, judge, fields, trials=2, length=5.0, seed=0, history=3,
-                            observation="row_map", device="cpu")
-    assert env.cfg.world.row_map == controller.row_map
+    env, _ = evaluation_env(controller, judge, fields, trials=2, length=5.0, seed=0)
+    assert env.cfg.world.row_map == own and env.inputs == controller.inputs
     env.reset()
     with torch.inference_mode():
         points, _ = env.lidar.update(env.params, env.seeds, env.pose, torch.arange(2), points=True)
     fixed = row_map(points, judge.row_map)
-    assert torch.equal(env.history[:, -1], row_map(points, controller.row_map, env.params[:, F.ROW_SPACING]))
+    assert torch.equal(env.history[:, -1], row_map(points, own, env.params[:, F.ROW_SPACING]))
     assert not torch.equal(env.history[:, -1], fixed)

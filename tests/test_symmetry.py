@@ -7,6 +7,7 @@ import torch
 from tensordict import TensorDict
 
 from croprl.learn.symmetry import mirror, mirror_row_maps
+from croprl.policy_io import PolicyInputs
 from croprl.sim import field as F
 from croprl.sim.env import PRIVILEGED_MIRROR, CropRowEnv, EnvConfig
 from croprl.sim.perception import Perception
@@ -52,13 +53,14 @@ def test_mirror_appends_each_observation_and_action_mirrored_and_twice_is_the_id
     assert torch.equal(both[3:]["privileged"][:, -1], privileged[:, -1])  # the half row spacing stays
     again, _ = mirror(env, both[3:], None)
     assert torch.equal(again[3:]["policy"], obs["policy"])
-    maps = both[3:]["policy"].reshape(3, env.cfg.history, 30, 30)
-    assert torch.equal(maps[..., 0], obs["policy"].reshape(3, env.cfg.history, 30, 30)[..., -1])
+    maps = both[3:]["policy"].reshape(3, env.inputs.history, 30, 30)
+    assert torch.equal(maps[..., 0], obs["policy"].reshape(3, env.inputs.history, 30, 30)[..., -1])
     env.close()
 
 
 def test_mirror_refuses_what_it_cannot_mirror():
-    env = CropRowEnv(EnvConfig(num_envs=2, world=make_world("default"), observation="points"))
+    world = make_world("default")
+    env = CropRowEnv(EnvConfig(num_envs=2, world=world, inputs=PolicyInputs(world.row_map, observation="points")))
     with pytest.raises(ValueError, match="row-map observations"):
         mirror(env, env.get_observations(), None)
     env.close()

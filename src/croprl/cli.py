@@ -19,8 +19,9 @@ def _scan(args) -> int:
     import numpy as np
 
     from croprl.deploy.atomic import atomic_write, check_writable
-    from croprl.sim.scan import check_image_path, draw_scan, take_scan
+    from croprl.sim.scan import check_image_path, check_pcd_path, check_rings, draw_scan, take_scan, write_pcd
 
+    check_rings(args.rings)
     out = Path(args.out)
     if out.suffix != ".npz":  # NumPy's own rule for a savez path, kept now that it writes to a handle
         out = out.with_name(out.name + ".npz")
@@ -28,6 +29,7 @@ def _scan(args) -> int:
     check_writable(out, "--out")  # before the scan: a result that cannot be saved is not worth casting
     if png is not None:
         check_writable(check_image_path(png, "--png"), "--png")
+    pcd = check_writable(check_pcd_path(args.pcd), "--pcd") if args.pcd else None
     scan = take_scan(
         world_name=args.world,
         noise_free=args.noise_free,
@@ -35,6 +37,7 @@ def _scan(args) -> int:
         y=args.y,
         yaw=args.yaw,
         seed=args.seed,
+        rings=args.rings,
         amplitude=args.amplitude,
         frequency=args.frequency,
         row_spacing=args.row_spacing,
@@ -44,9 +47,13 @@ def _scan(args) -> int:
         np.savez_compressed(handle, **scan)
     hits = int(np.isfinite(scan["points"][:, 0]).sum())
     print(
-        f"wrote {out}: {hits} of {len(scan['points'])} rays hit, {len(scan['plants'])} plants and "
-        f"{len(scan['leaves'])} leaves in range, row map occupancy {scan['row_map'].mean():.3f}"
+        f"wrote {out}: {hits} of {len(scan['points'])} rays hit ({len(scan['rings'])} rings: {args.rings}), "
+        f"{len(scan['plants'])} plants and {len(scan['leaves'])} leaves in range, "
+        f"row map occupancy {scan['row_map'].mean():.3f}"
     )
+    if pcd is not None:
+        write_pcd(scan, pcd)
+        print(f"wrote {pcd}: {hits} returns in the sensor frame (x y z intensity ring), for croprl replay")
     if png is not None:
         draw_scan(scan, png)
         print(f"wrote {png}")
@@ -57,7 +64,17 @@ def _bench(args) -> int:
     from croprl.sim.bench import run
 
     sizes = tuple(int(s) for s in args.envs.split(","))
-    run(sizes=sizes, as_json=args.json, steps=args.steps)
+    if args.device != "cpu":
+        import re
+
+        import torch
+
+        if not re.fullmatch(r"cuda(:\d+)?", args.device) or not torch.cuda.is_available():
+            message = f"--device {args.device}: this PyTorch sees no such device (cpu, cuda, cuda:N)"
+            print(f"croprl bench: error: {message}", file=sys.stderr)
+            return 2
+    run(sizes=sizes, as_json=args.json, steps=args.steps, peer_envs=args.peer_envs, device=args.device,
+        update_steps=args.update_steps)
     return 0
 
 
@@ -144,7 +161,15 @@ def build_parser() -> argparse.ArgumentParser:
     scan.add_argument("--y", type=float, default=0.0, help="m, robot y in the world frame")
     scan.add_argument("--yaw", type=float, default=0.0, help="rad, robot heading in the world frame")
     scan.add_argument("--noise-free", action="store_true", help="no range noise or dropout (leaves stay)")
+    scan.add_argument(
+        "--rings",
+        default="all",
+        metavar="{all,band}",  # checked by the scan, so that a wrong value is one line naming it
+        help="all: every channel of the world's LiDAR, a whole revolution, as the robot's sensor sends it "
+        "(default); band: the row map's channels only. The row map is the band's either way",
+    )
     scan.add_argument("--out", default="scan.npz", help="output .npz path")
+    scan.add_argument("--pcd", default=None, help="also write the scan as a .pcd that croprl replay drives on")
     scan.add_argument(
         "--png",
         nargs="?",
@@ -158,6 +183,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--json", action="store_true", help="print the results as one JSON object on the last line")
     bench.add_argument("--envs", default="256,1024,4096", help="comma-separated environment counts")
     bench.add_argument("--steps", type=int, default=None, help="timed steps per size (default: about 30k env steps)")
+    bench.add_argument("--device", default="cpu", help="where the env steps: cpu, cuda or cuda:N (Embree: the CPU)")
+    bench.add_argument("--peer-envs", type=int, default=1024, help="scans Embree casts for the ratio")
+    bench.add_argument("--update-steps", type=int, default=20, help="PPO update steps timed per thread count")
     bench.set_defaults(run=_bench)
 
     train = sub.add_parser("train", help="train a policy with rsl-rl PPO (default preset: cpu)")
@@ -166,7 +194,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     evaluate = sub.add_parser("eval", help="the paper's Table 3 sweep for a policy or a built-in controller")
     who = evaluate.add_mutually_exclusive_group(required=True)
-    who.add_argument("--policy", metavar="RUN_OR_CHECKPOINT", help="a croprl run directory or checkpoint")
+    who.add_argument(
+        "--policy", metavar="RUN_OR_CHECKPOINT",
+        help="a croprl run directory or checkpoint, or a plain rsl-rl model_<it>.pt (with --world)",
+    )
     who.add_argument("--controller", help="a built-in controller: geometric, or oracle (privileged, not deployable)")
     evaluate.add_argument(
         "--fields", default="table3", help="'table3' (default) or 'f=2.0,A=0.2; row_spacing=0.8; ...'"
@@ -175,7 +206,8 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--length", type=float, default=100.0, help="m, row length")
     evaluate.add_argument("--seed", type=int, default=0, help="draws every trial's field seed and start")
     evaluate.add_argument("--world", help="a built-in world (default, clean, rough, robust) or a world file (.yaml); "
-                          "default: the policy's own world, as its checkpoint saved it")
+                          "default: the policy's own world, as its checkpoint saved it (a plain rsl-rl "
+                          "checkpoint has none: there --world is needed)")
     evaluate.add_argument(
         "--actions",
         choices=("both", "sampled", "deterministic"),

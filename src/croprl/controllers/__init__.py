@@ -9,6 +9,9 @@ Evaluation (and `croprl eval`) calls every controller the same way:
 policy sees and, for controllers that ask for it (`needs_points = True`), the raw middle-channel
 scan in the sensor frame. A controller never sees the true pose, except the oracle (`needs_truth`), a
 privileged planner that shows what the robot can drive and is labelled not deployable.
+
+`Controller` declares everything evaluation may ask a controller, each with its default: a class
+that subclasses it (as every croprl controller does) states only where it differs.
 """
 
 from __future__ import annotations
@@ -18,6 +21,8 @@ from typing import Protocol, runtime_checkable
 
 import torch
 from tensordict import TensorDict
+
+from croprl.policy_io import PolicyInputs
 
 
 @dataclass
@@ -37,11 +42,28 @@ class Observation:
 
 @runtime_checkable
 class Controller(Protocol):
-    needs_points: bool  # does it read Observation.points (the env then exposes raw scans)
+    # what a trained actor reads (the env is built from it: its frames, row map and last action);
+    # None for a controller that reads no actor input: the env then draws tau = 3 maps of the world's
+    inputs: PolicyInputs | None = None
+    needs_points: bool = False  # does it read Observation.points (the env then exposes raw scans)
+    points_range: float | None = None  # m, the farthest raw return it reads (the scan is cast that far); None: all
+    needs_truth: bool = False  # does it read Observation.truth: a privileged reference, never deployable
 
     def reset(self, num_envs: int, device: torch.device) -> None: ...
 
     def __call__(self, observation: Observation) -> torch.Tensor: ...
+
+
+def check_controller(controller) -> None:
+    """ValueError naming what `controller` lacks of `Controller` (subclass it for the defaults)."""
+    if isinstance(controller, Controller):
+        return
+    members = ("inputs", "needs_points", "points_range", "needs_truth", "reset", "__call__")
+    missing = [name for name in members if not hasattr(controller, name)]
+    raise ValueError(
+        f"{type(controller).__name__} is not a croprl.controllers.Controller: it has no {', '.join(missing)} "
+        "(subclass Controller for the defaults)"
+    )
 
 
 BUILT_IN = ("geometric", "oracle")

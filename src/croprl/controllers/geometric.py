@@ -36,7 +36,7 @@ from dataclasses import dataclass
 
 import torch
 
-from croprl.controllers import Observation
+from croprl.controllers import Controller, Observation
 
 
 @dataclass
@@ -92,7 +92,7 @@ class GeometricConfig:
                 raise ValueError(f"GeometricConfig.{name} must be >= 0, got {getattr(self, name)}")
 
 
-class GeometricRowFollower:
+class GeometricRowFollower(Controller):
     """Batched over environments; `diagnostics` holds the last step's estimates per environment."""
 
     def __init__(self, cfg: GeometricConfig, world):

@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import torch
 
-from croprl.controllers import Observation
+from croprl.controllers import Controller, Observation
 from croprl.sim import field as F
 from croprl.sim import robot as R
 from croprl.world.robot import OMEGA_MAX
@@ -48,10 +48,9 @@ class OracleConfig:
                 raise ValueError(f"OracleConfig.{name} must be >= 0, got {getattr(self, name)}")
 
 
-class OraclePlanner:
+class OraclePlanner(Controller):
     """Batched sampling MPC over the footprint's corners; needs the env's true state (`needs_truth`)."""
 
-    needs_points = False
     needs_truth = True
     deployable = False  # it reads the true pose and field: a reference, never a robot's controller
 
@@ -100,8 +99,7 @@ class OraclePlanner:
         robots = truth["robots"].to(torch.float64).repeat_interleave(k, dim=0)
         pose = truth["pose"].to(torch.float64).repeat_interleave(k, dim=0)
         rate = truth["yaw_rate"].to(torch.float64).repeat_interleave(k, dim=0)
-        a = params[:, F.AMPLITUDE].repeat_interleave(k)
-        f = params[:, F.FREQUENCY].repeat_interleave(k)
+        fields = params.repeat_interleave(k, dim=0)  # each plan's field
         # the corridor a corner may use: half the row spacing less the stalks' reach and the margin
         half_width = (0.5 * params[:, F.ROW_SPACING] - params[:, F.RADIUS_MAX] - params[:, F.JITTER] - cfg.margin)
         half_width = half_width.repeat_interleave(k)
@@ -118,9 +116,9 @@ class OraclePlanner:
             c, s = torch.cos(yaw), torch.sin(yaw)
             cx = x[:, None] + c[:, None] * corners[:, 0] - s[:, None] * corners[:, 1]
             cy = y[:, None] + s[:, None] * corners[:, 0] + c[:, None] * corners[:, 1]
-            off = (cy - a[:, None] * torch.sin(f[:, None] * cx)).abs()
+            off = F.lateral_offset(fields, cx, cy).abs()
             wall = torch.relu(off - half_width[:, None]).pow(2).sum(dim=1)
-            centre = (y - a * torch.sin(f * x)).pow(2)
+            centre = F.lateral_offset(fields, x, y).pow(2)
             # near-term steps count more: the first command is the one sent
             weight = math.exp(-step / steps)
             cost += weight * (cfg.wall_weight * wall + cfg.centre_weight * centre * dt)

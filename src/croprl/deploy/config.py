@@ -1,9 +1,11 @@
 """The deployment config: everything the robot needs to preprocess a scan exactly as in training.
 
-`croprl export` writes it as JSON beside `policy.onnx`; `RowFollower` reads it. It repeats what the
-training config fixed (row map, history, speed, omega limit, sensor channels, mount and minimum
-range) so that the robot runtime needs neither PyTorch nor the training code, and it names the ONNX
-file by its SHA-256 so that a JSON beside the wrong model is refused instead of driving wrongly.
+`croprl export` writes it as JSON beside `policy.onnx`; `RowFollower` reads it. It is what the policy
+reads (`policy_io.PolicyInputs`: its row map, history and last command, as in training) plus the model
+file and its hash, and the robot and sensor numbers training fixed (speed, omega limit, sensor
+channels, mount and minimum range), so that the robot runtime needs neither PyTorch nor the training
+code; it names the ONNX file by its SHA-256 so that a JSON beside the wrong model is refused instead
+of driving wrongly. The JSON lays the inputs out flat (row_map, history, last_command), as it always has.
 
 The JSON is held to what the robot can drive by: every entry has its type and range (a number given
 as a string, a NaN mount height or a repeated ring would each preprocess scans differently from
@@ -26,6 +28,7 @@ import sys
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 
+from croprl.policy_io import PolicyInputs
 from croprl.rowmap import RowMapConfig
 
 FORMAT = "croprl-deploy-1"
@@ -75,6 +78,7 @@ class Bounds:
 
 MOUNT_HEIGHT = Bounds(0.15, 3.0, "m")  # the ground check looks for planes >= ground.LOWEST (0.10 m) below: a margin
 ROW_SPACING = Bounds(0.3, 5.0, "m")  # narrower than the robot's 0.32 m body: no corridor; 5 m: wide orchards
+_ROBOT = ("speed", "omega_max", "control_dt")  # DeployConfig's own numbers, checked in __post_init__
 _TOP = {
     "history": Bounds(1, 100, whole=True),
     "speed": Bounds(0, 3.0, "m/s", open_low=True),
@@ -137,20 +141,26 @@ class SensorConfig:
             raise DeployConfigError(f"sensor.min_range: {self.min_range} must be below max_range {self.max_range}")
 
 
+# policy.json's entries, in the order croprl export writes them: the inputs flat among the rest
+JSON_ENTRIES = (
+    "row_map", "sensor", "history", "speed", "omega_max", "control_dt", "model_file", "model_sha256",
+    "observation_size", "croprl_version", "last_command", "one_sided_corridors", "source",
+)  # fmt: skip
+_ADDED_LATER = ("last_command", "one_sided_corridors", "source")  # JSON from before them: their defaults
+
+
 @dataclass(frozen=True)
 class DeployConfig:
-    row_map: RowMapConfig
+    # what the policy reads: its row map, tau row maps oldest first and, with last_command, its last
+    # action clip(a, -1, 1) after them (0 after a fresh history). Row maps: the robot makes no others
+    inputs: PolicyInputs
     sensor: SensorConfig
-    history: int  # tau, row maps in the observation, oldest first
     speed: float  # m/s, the constant forward speed the policy was trained at
     omega_max: float  # rad/s, omega = clip(action, -1, 1) * omega_max
     control_dt: float  # s, one scan per control step in training
     model_file: str  # the ONNX file, relative to the JSON
     model_sha256: str
-    observation_size: int  # history * cells_x * cells_y (+ 1 with last_command), the ONNX input width
     croprl_version: str
-    # the policy also reads its last action, clip(a, -1, 1), after the maps (0 after a fresh history)
-    last_command: bool = False
     # the policy was trained in corridors bounded on one side only (an outer lane, a missing row): the
     # robot drives there. False, as every croprl world trains between two rows: the robot stops there
     # (croprl.deploy.corridor). JSON written before it: false
@@ -158,31 +168,54 @@ class DeployConfig:
     source: dict = field(default_factory=dict)  # where it came from: checkpoint, iteration, preset, world
 
     def __post_init__(self):
-        for name, kind in (("row_map", RowMapConfig), ("sensor", SensorConfig), ("source", dict)):
+        for name, kind in (("inputs", PolicyInputs), ("sensor", SensorConfig), ("source", dict)):
             if not isinstance(getattr(self, name), kind):
                 raise DeployConfigError(f"{name}: must be a {kind.__name__}, got {getattr(self, name)!r}")
-        for name, bounds in _TOP.items():
-            _set(self, name, bounds.check(name, getattr(self, name)))
-        for name in ("last_command", "one_sided_corridors"):
-            if not isinstance(getattr(self, name), bool):
-                raise DeployConfigError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        if self.inputs.observation != "row_map":
+            raise DeployConfigError(f"observation: the robot reads row maps, not {self.inputs.observation!r}")
+        _TOP["history"].check("history", self.inputs.history)
+        for name in _ROBOT:
+            _set(self, name, _TOP[name].check(name, getattr(self, name)))
+        if not isinstance(self.one_sided_corridors, bool):
+            raise DeployConfigError(f"one_sided_corridors must be true or false, got {self.one_sided_corridors!r}")
         for name in ("model_file", "model_sha256", "croprl_version"):
             _text(name, getattr(self, name))
         if Path(self.model_file).name != self.model_file or self.model_file in (".", ".."):
             raise DeployConfigError(f"model_file: must be a file name beside the JSON, got {self.model_file!r}")
         if not _HEX64.fullmatch(self.model_sha256):
             raise DeployConfigError(f"model_sha256: must be 64 lowercase hex digits, got {self.model_sha256!r}")
-        expected = self.history * self.row_map.cells_x * self.row_map.cells_y + int(self.last_command)
-        if self.observation_size != expected:
-            last = " + 1 (the last action)" if self.last_command else ""
-            raise DeployConfigError(
-                f"observation_size {self.observation_size} != history {self.history} x row map "
-                f"{self.row_map.cells_x} x {self.row_map.cells_y}{last} = {expected}"
-            )
+        _TOP["observation_size"].check("observation_size", self.observation_size)
+
+    # what the runtime reads of the inputs, by the JSON's names
+    @property
+    def row_map(self) -> RowMapConfig:
+        return self.inputs.row_map
+
+    @property
+    def history(self) -> int:
+        return self.inputs.history
+
+    @property
+    def last_command(self) -> bool:
+        return self.inputs.last_command
+
+    @property
+    def observation_size(self) -> int:
+        """history * cells_x * cells_y (+ 1 with last_command): the ONNX input width."""
+        return self.inputs.actor_size()
+
+    def to_dict(self) -> dict:
+        """The JSON's entries (JSON_ENTRIES, in order), the inputs laid out flat."""
+        inputs = {"row_map": asdict(self.row_map), "history": self.history, "last_command": self.last_command,
+                  "observation_size": self.observation_size}
+        rest = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "inputs"}
+        rest["sensor"] = asdict(self.sensor)
+        entries = {**inputs, **rest}
+        return {name: entries[name] for name in JSON_ENTRIES}
 
     def to_json(self) -> str:
         # through JSON and back first, so that the digest is of exactly what a reader parses (lists, str keys)
-        body = json.loads(json.dumps({"format": FORMAT, **asdict(self)}))
+        body = json.loads(json.dumps({"format": FORMAT, **self.to_dict()}))
         signed = {}
         for key, value in body.items():
             signed[key] = value
@@ -215,13 +248,24 @@ class DeployConfig:
         if not isinstance(body, dict) or body.get("format") != FORMAT:
             raise DeployConfigError(f"{where} is not a croprl deployment config (no format {FORMAT!r})")
         try:
-            optional = ("last_command", "one_sided_corridors", "source")
-            top = _entries(body, DeployConfig, "", extra=("format", DIGEST_KEY), optional=optional)
-            top["row_map"] = RowMapConfig(**_row_map(top["row_map"]))
-            top["sensor"] = SensorConfig(**_entries(top["sensor"], SensorConfig, "sensor."))
-            return DeployConfig(**top)
+            top = _entries(body, JSON_ENTRIES, "", extra=("format", DIGEST_KEY), optional=_ADDED_LATER)
+            history = _TOP["history"].check("history", top.pop("history"))
+            size = _TOP["observation_size"].check("observation_size", top.pop("observation_size"))
+            last_command = top.pop("last_command", False)
+            if not isinstance(last_command, bool):
+                raise DeployConfigError(f"last_command must be true or false, got {last_command!r}")
+            row_map = RowMapConfig(**_row_map(top.pop("row_map")))
+            top["sensor"] = SensorConfig(**_entries(top["sensor"], _names(SensorConfig), "sensor."))
+            config = DeployConfig(PolicyInputs(row_map, history=history, last_command=last_command), **top)
         except (DeployConfigError, ValueError) as error:  # RowMapConfig's own checks raise ValueError
             raise DeployConfigError(f"{where}: {error}") from None
+        if size != config.observation_size:
+            last = " + 1 (the last action)" if last_command else ""
+            raise DeployConfigError(
+                f"{where}: observation_size {size} != history {history} x row map "
+                f"{row_map.cells_x} x {row_map.cells_y}{last} = {config.observation_size}"
+            )
+        return config
 
 
 def config_sha256(body: dict) -> str:
@@ -258,12 +302,15 @@ def _check_digest(body: dict, path: Path) -> None:
         )
 
 
-def _entries(body, kind, prefix: str, extra: tuple = (), optional: tuple = ()) -> dict:
-    """A JSON object's entries for dataclass `kind`: every field there (but `optional`), nothing else."""
+def _names(kind) -> tuple[str, ...]:
+    return tuple(f.name for f in fields(kind))
+
+
+def _entries(body, names: tuple[str, ...], prefix: str, extra: tuple = (), optional: tuple = ()) -> dict:
+    """A JSON object's entries `names`: every one there (but `optional`), nothing else."""
     where = prefix.rstrip(".") or "the JSON"
     if not isinstance(body, dict):
         raise DeployConfigError(f"{where}: must be an object, got {body!r}")
-    names = [f.name for f in fields(kind)]
     unknown = sorted(set(body) - set(names) - set(extra))
     if unknown:
         raise DeployConfigError(f"{prefix}{unknown[0]}: unknown entry (known: {', '.join(names)})")
@@ -275,7 +322,7 @@ def _entries(body, kind, prefix: str, extra: tuple = (), optional: tuple = ()) -
 
 def _row_map(body) -> dict:
     """The row map's entries, each a number (spacing_reference may be null); RowMapConfig checks the rest."""
-    entries = _entries(body, RowMapConfig, "row_map.", optional=("spacing_reference",))
+    entries = _entries(body, _names(RowMapConfig), "row_map.", optional=("spacing_reference",))
     anything = Bounds(-math.inf, math.inf)
     for name, value in entries.items():
         if not (name == "spacing_reference" and value is None):

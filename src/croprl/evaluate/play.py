@@ -9,7 +9,6 @@ control step (10 Hz), so `fps=10` plays in real time.
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 from pathlib import Path
 
@@ -19,11 +18,11 @@ from croprl.config_spec import SEED, check_value, number
 from croprl.deploy.atomic import atomic_write, check_writable
 from croprl.policy.checkpoint import CheckpointError
 from croprl.sim import field as F
+from croprl.sim.top_view import VIEW_AHEAD, TopView, plants_near, world_hits
 from croprl.world import WorldConfig, load_world
 
 __all__ = ["play", "CheckpointError"]
 
-VIEW_BEHIND, VIEW_AHEAD, VIEW_SIDE = 1.5, 3.5, 2.0  # m, the top view's window around the robot
 # m: Table 3's row length. Every frame (about 0.25 MB, 18 per m) is held until the GIF is written,
 # so a longer row is gigabytes of memory and minutes of rendering
 MAX_LENGTH = 100.0
@@ -35,7 +34,7 @@ def _world(loaded, world_name: str | None, field_overrides: dict | None) -> Worl
     """The run's world as its checkpoint saved it (or the world `world_name` names, a built-in or a
     file), with `field_overrides` on its field."""
     # the row map is the policy's own preprocessing, whichever world it drives in
-    world = replace(load_world(world_name), row_map=loaded.world.row_map) if world_name else loaded.world
+    world = replace(load_world(world_name), row_map=loaded.inputs.row_map) if world_name else loaded.world
     try:
         world.field = replace(world.field, **(field_overrides or {}))
     except TypeError as error:  # an unknown FieldConfig parameter
@@ -48,7 +47,6 @@ def _rollout(loaded, world: WorldConfig, length: float, seed: int, sampled: bool
     from croprl.evaluate.protocol import rollout
     from croprl.rowmap import row_map
     from croprl.sim.env import CropRowEnv, EnvConfig
-    from croprl.sim.lidar import sensor_poses
 
     field = replace(world.field, row_length=float(length), seed=None)
     env = CropRowEnv(
@@ -56,8 +54,7 @@ def _rollout(loaded, world: WorldConfig, length: float, seed: int, sampled: bool
             num_envs=1,
             world=world,
             fields=(field,),
-            history=loaded.history,
-            observation=loaded.observation,
+            inputs=loaded.inputs,
             mode="eval",
             expose_points=True,
             seed=seed,
@@ -68,13 +65,9 @@ def _rollout(loaded, world: WorldConfig, length: float, seed: int, sampled: bool
     def record(omega: float):
         pose = env.pose[:1].cpu()
         points = env.last_points[0].cpu().numpy()
-        sx, sy, yaw = (float(v) for v in sensor_poses(pose, world.lidar)[0])
-        c, s = math.cos(yaw), math.sin(yaw)
-        hit = np.isfinite(points[:, 0])
-        px, py = points[hit, 0], points[hit, 1]
         steps["pose"].append(pose[0].numpy().copy())
-        steps["hits"].append(np.stack((sx + c * px - s * py, sy + s * px + c * py), axis=1))
-        if env.cfg.observation == "row_map":
+        steps["hits"].append(world_hits(pose[0], points, world.lidar))
+        if env.inputs.observation == "row_map":
             steps["row_map"].append(env.history[0, -1].cpu().numpy().copy())
         else:  # a raw-point policy: show the row map its scan would have made
             steps["row_map"].append(row_map(points, world.row_map, float(env.params[0, F.ROW_SPACING])))
@@ -100,19 +93,12 @@ def _run_name(checkpoint: Path) -> str:
     return f"{run.name}/{checkpoint.name}"
 
 
-def _footprint(pose: np.ndarray, length: float, width: float) -> np.ndarray:
-    x, y, yaw = pose
-    c, s = math.cos(yaw), math.sin(yaw)
-    corners = np.array([[1, 1], [1, -1], [-1, -1], [-1, 1]]) * [length / 2, width / 2]
-    return np.stack((x + c * corners[:, 0] - s * corners[:, 1], y + s * corners[:, 0] + c * corners[:, 1]), axis=1)
-
-
 def _render(episode: dict, world: WorldConfig, title: str, length: float) -> list:
     """One PIL image per control step.
 
     The axes are drawn once and each frame blits only what moves: redrawing ticks and labels was
-    three quarters of the time. For that the top view keeps fixed limits in coordinates relative to
-    the robot (world-aligned, shifted by the robot's position), which is what "following" means."""
+    three quarters of the time. For that the top view (`croprl.sim.top_view`) keeps fixed limits in
+    coordinates relative to the robot, which is what "following" means."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -120,27 +106,13 @@ def _render(episode: dict, world: WorldConfig, title: str, length: float) -> lis
     from PIL import Image
 
     params, seeds = episode["params"], episode["seeds"]
-    plants = F.plants_in_box(params, seeds, -VIEW_AHEAD, length + VIEW_AHEAD)
-    plant_xy = np.stack((plants["x"].numpy(), plants["y"].numpy()), axis=1)
+    plant_xy = plants_near(params, seeds, -VIEW_AHEAD, length + VIEW_AHEAD)
     a, f = float(params[0, F.AMPLITUDE]), float(params[0, F.FREQUENCY])
     rm, robot = world.row_map, world.robot.nominal()
     times = np.arange(len(episode["omega"])) * episode["dt"]
 
     fig, (top, middle, right) = plt.subplots(1, 3, figsize=(11, 3.6), gridspec_kw={"width_ratios": [1.5, 1, 1.3]})
-    stalks = top.scatter([], [], s=14, color="tab:green", label="stalks", animated=True)
-    (centre,) = top.plot([], [], color="0.6", lw=0.8, ls="--", label="corridor centre", animated=True)
-    hits = top.scatter([], [], s=1.5, color="tab:red", label="LiDAR hits", animated=True)
-    body = plt.Polygon(np.zeros((4, 2)), color="tab:blue", alpha=0.7, label="robot", animated=True)
-    top.add_patch(body)
-    top.set(
-        xlim=(-VIEW_BEHIND, VIEW_AHEAD),
-        ylim=(-VIEW_SIDE, VIEW_SIDE),
-        aspect="equal",
-        xlabel="x - x_robot, along the row (m)",
-        ylabel="y - y_robot, left (m)",
-    )
-    legend = top.legend(fontsize=6, loc="upper left")
-    legend.set_animated(True)  # drawn over the moving artists, not under them
+    view = TopView(top, robot.length, robot.width, animated=True)
     image = middle.imshow(
         episode["row_map"][0],
         origin="lower",
@@ -179,20 +151,14 @@ def _render(episode: dict, world: WorldConfig, title: str, length: float) -> lis
     for k in range(n):
         pose = episode["pose"][k]
         x, y = float(pose[0]), float(pose[1])
-        near = np.abs(plant_xy[:, 0] - x) < VIEW_AHEAD + 0.5
-        stalks.set_offsets(plant_xy[near] - (x, y))
-        cx = np.linspace(x - VIEW_BEHIND, x + VIEW_AHEAD, 120)
-        centre.set_data(cx - x, a * np.sin(f * cx) - y)
-        k_hits = episode["hits"][k]
-        hits.set_offsets(k_hits - (x, y) if len(k_hits) else np.empty((0, 2)))
-        body.set_xy(_footprint(np.array([0.0, 0.0, pose[2]]), robot.length, robot.width))
+        view.show(pose, plant_xy, episode["hits"][k], a, f)
         image.set_data(episode["row_map"][k])
         line.set_data(times[: k + 1], episode["omega"][: k + 1])
         now.set_data(times[k : k + 1], episode["omega"][k : k + 1])
         status = f", {episode['outcome']}" if k == n - 1 else ""
         heading.set_text(f"{title}\nt = {times[k]:.1f} s, robot at x = {x:.2f} m, y = {y:+.2f} m{status}")
         fig.canvas.restore_region(background)
-        for artist in (centre, stalks, hits, body, legend):
+        for artist in view.artists:
             top.draw_artist(artist)
         middle.draw_artist(image)
         right.draw_artist(line)
@@ -231,7 +197,7 @@ def play(
     if out.suffix.lower() != ".gif":
         raise ValueError(f"--out {out}: play writes an animated GIF; give a path ending in .gif")
     check_writable(out, "--out")  # before the episode and its rendering, not after them
-    loaded = load_policy(checkpoint)
+    loaded = load_policy(checkpoint, world=world_name)  # the world a plain rsl-rl checkpoint is read in
     world = _world(loaded, world_name, field_overrides)
     print(f"play: {loaded.path}, {world.name} world, {length:g} m row, {'sampled' if sampled else 'mean'} actions")
     episode = _rollout(loaded, world, length, seed, sampled)

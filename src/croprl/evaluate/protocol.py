@@ -15,7 +15,8 @@ from dataclasses import dataclass, replace
 import numpy as np
 import torch
 
-from croprl.controllers import Observation
+from croprl.controllers import Controller, Observation, check_controller
+from croprl.policy_io import PolicyInputs
 from croprl.ranges import as_pair
 from croprl.sim import field as F
 from croprl.sim.env import CropRowEnv, EnvConfig
@@ -25,33 +26,30 @@ from croprl.world.field import FieldConfig
 
 
 def evaluate(
-    controller,
+    controller: Controller,
     world: WorldConfig,
     field: FieldConfig | None = None,
     trials: int = 15,
     length: float = 100.0,
     seed: int = 0,
-    history: int = 3,
-    observation: str = "row_map",
+    *,
     device: str = "cpu",
     record: bool = False,
 ) -> dict:
     """Run `trials` evaluation episodes on rows of `length` m of `field` (default: the world's)."""
-    out = evaluate_fields(
-        controller, world, {"field": field or world.field}, trials, length, seed, history, observation, device, record
-    )
+    out = evaluate_fields(controller, world, {"field": field or world.field}, trials, length, seed, device=device,
+                          record=record)
     return out["field"]
 
 
 def evaluate_fields(
-    controller,
+    controller: Controller,
     world: WorldConfig,
     fields: dict[str, FieldConfig],
     trials: int = 15,
     length: float = 100.0,
     seed: int = 0,
-    history: int = 3,
-    observation: str = "row_map",
+    *,
     device: str = "cpu",
     record: bool = False,
     progress: Callable[[float, int], None] | None = None,
@@ -63,12 +61,12 @@ def evaluate_fields(
     Trial t of field k runs in environment t * len(fields) + k, each on its own field seed and
     start drawn from `seed`: the same `seed` gives every controller the same fields and starts, in
     either physics backend (`physics`: "kinematic", croprl's batched model, or "mujoco").
-    `controller` is a `croprl.controllers.Controller`, or any callable from the observation
-    TensorDict to actions. With `record`, each result also holds the poses driven ("poses",
+    `controller` is a `croprl.controllers.Controller`: the env is built for what it reads (its
+    `inputs`, `needs_points`, ...). With `record`, each result also holds the poses driven ("poses",
     (steps, trials, 3), NaN once a trial has ended). `progress(fraction, running)` is called now
     and then with the fraction of the time cap simulated and the number of trials still running."""
     env, names = evaluation_env(
-        controller, world, fields, trials, length, seed, history, observation, device, physics, physics_options
+        controller, world, fields, trials, length, seed, device=device, physics=physics, physics_options=physics_options
     )
     try:
         # the controller's ops too run between kernels (Numba's, or MuJoCo's threads) that use every core
@@ -97,13 +95,13 @@ class RolloutStep:
     active: torch.Tensor  # (N,) bool (CPU), the environments that were running during the step
 
 
-def rollout(env: CropRowEnv, controller, max_steps: int | None = None) -> Iterator[RolloutStep]:
+def rollout(env: CropRowEnv, controller: Controller, max_steps: int | None = None) -> Iterator[RolloutStep]:
     """Drive an evaluation-mode env with a controller until every environment has finished (or for
-    `max_steps`): the one loop behind evaluation, `croprl play` and the deployment parity check."""
-    is_controller = hasattr(controller, "reset")
-    if is_controller:
-        controller.reset(env.num_envs, env.device)
-    truth = bool(getattr(controller, "needs_truth", False))
+    `max_steps`): the one loop behind evaluation, `croprl play` and the deployment parity check.
+    The env must be built for what the controller reads (`evaluation_env` builds it so)."""
+    check_controller(controller)
+    controller.reset(env.num_envs, env.device)
+    truth = bool(controller.needs_truth)
     obs = env.get_observations()
     index = 0
     while not bool(env.finished.all()) and (max_steps is None or index < max_steps):
@@ -111,7 +109,7 @@ def rollout(env: CropRowEnv, controller, max_steps: int | None = None) -> Iterat
         observation = observation_of(env, obs, truth)
         pose = env.pose.clone()
         with torch.inference_mode():
-            actions = controller(observation if is_controller else obs)
+            actions = controller(observation)
         obs, _, _, _ = env.step(actions)
         index += 1
         omega = env.commanded_omega(actions)
@@ -124,7 +122,7 @@ class TrialLog:
 
     def __init__(self, params: torch.Tensor, pose: torch.Tensor, record: bool):
         n = params.shape[0]
-        self.a, self.f = params[:, F.AMPLITUDE].cpu(), params[:, F.FREQUENCY].cpu()
+        self.params = params.cpu()
         self.sum_sq = torch.zeros(n, dtype=torch.float64)
         self.max_dev = torch.zeros(n, dtype=torch.float64)
         self.samples = torch.zeros(n, dtype=torch.float64)
@@ -133,7 +131,7 @@ class TrialLog:
     def step(self, pose: torch.Tensor, active: torch.Tensor) -> None:
         """After a step: `pose` (N, 3) now, `active` (N,) the trials that were running during it."""
         pose, active = pose.cpu(), active.cpu()
-        deviation = (pose[:, 1] - self.a * torch.sin(self.f * pose[:, 0])).abs()
+        deviation = F.lateral_offset(self.params, pose[:, 0], pose[:, 1]).abs()
         self.sum_sq += torch.where(active, deviation**2, 0.0)
         self.max_dev = torch.where(active, torch.maximum(self.max_dev, deviation), self.max_dev)
         self.samples += active.double()
@@ -163,11 +161,13 @@ class TrialLog:
 
 
 def evaluation_env(
-    controller, world: WorldConfig, fields: dict, trials: int, length: float, seed: int, history: int,
-    observation: str, device: str, physics: str = "kinematic", physics_options: dict | None = None,
+    controller: Controller, world: WorldConfig, fields: dict, trials: int, length: float, seed: int, *,
+    device: str = "cpu", physics: str = "kinematic", physics_options: dict | None = None,
 ) -> tuple[CropRowEnv, list[str]]:
     """The evaluation-mode env holding every trial of every field (any engine starts from it: it draws
-    the fields, seeds, starts and time caps), and the field names in environment order."""
+    the fields, seeds, starts and time caps), built for what `controller` reads, and the field names in
+    environment order."""
+    check_controller(controller)
     if not fields:
         raise ValueError("evaluation needs at least one field, got an empty field list")
     if trials < 1:
@@ -181,10 +181,9 @@ def evaluation_env(
             num_envs=trials * len(names),
             world=_world_for(controller, world, configs),
             fields=configs,
-            history=history,
-            observation=observation,
+            inputs=controller.inputs or PolicyInputs(world.row_map),  # no actor's: tau = 3 maps of the world's
             mode="eval",
-            expose_points=bool(getattr(controller, "needs_points", False)),
+            expose_points=bool(controller.needs_points),
             seed=seed,
             device=device,
             physics=physics,
@@ -194,13 +193,12 @@ def evaluation_env(
     return env, names
 
 
-def _world_for(controller, world: WorldConfig, fields) -> WorldConfig:
+def _world_for(controller: Controller, world: WorldConfig, fields) -> WorldConfig:
     """`world` as `controller` reads it on `fields` (FieldConfigs): a trained policy's own row map
-    (`row_map`: preprocessing is part of the policy, whichever world judges it), and a scan cast
+    (its `inputs`: preprocessing is part of the policy, whichever world judges it), and a scan cast
     only as far as its raw points are read (`points_range`, m)."""
-    row_map = getattr(controller, "row_map", None)
-    if row_map is not None and row_map != world.row_map:
-        world = replace(world, row_map=row_map)
+    if controller.inputs is not None and controller.inputs.row_map != world.row_map:
+        world = replace(world, row_map=controller.inputs.row_map)
     return _sensor_for(controller, world, max(max(as_pair(f.row_spacing)) for f in fields))
 
 
@@ -211,7 +209,7 @@ def _sensor_for(controller, world: WorldConfig, widest_rows: float | None = None
     Exact for everything it reads, and for the row map too (its region lies within that range): only
     returns beyond it, which nobody reads, are dropped. A full 100 m cast with points costs about 4x a
     4 m one."""
-    reach = getattr(controller, "points_range", None)
+    reach = controller.points_range
     if reach is None:
         return world
     rm = world.row_map
@@ -229,7 +227,7 @@ def observation_of(env: CropRowEnv, obs, truth: bool = False) -> Observation:
     privileged reference that asks with `truth`, the env's true state)."""
     return Observation(
         policy=obs,
-        row_maps=env.history if env.cfg.observation == "row_map" else None,
+        row_maps=env.history if env.inputs.observation == "row_map" else None,
         points=env.last_points,
         ring=env.lidar.ring if env.last_points is not None else None,
         dt=env.dt,

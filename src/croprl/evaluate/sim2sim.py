@@ -41,12 +41,11 @@ def main(argv=None) -> None:
     if not args.sweep:
         parser.error("nothing to do: pass --sweep")
     world = make_world(args.world)
-    history, observation = 3, "row_map"
     if args.policy:
         from croprl.policy.controller import load_policy
 
-        loaded = load_policy(args.policy)
-        controller, history, observation = loaded.controller(args.sampled), loaded.history, loaded.observation
+        loaded = load_policy(args.policy, world=world)
+        controller = loaded.controller(args.sampled)  # it reads its own frames and row map, in either backend
     else:
         from croprl.controllers import make_controller
 
@@ -56,11 +55,9 @@ def main(argv=None) -> None:
 
     options = {"threads": args.threads}
     physics = {"mujoco": lambda: evaluate_fields(controller, world, fields, args.trials, args.length, args.seed,
-                                                 history, observation, physics="mujoco", physics_options=options)}
+                                                 physics="mujoco", physics_options=options)}
     if args.batched:
-        physics["kinematic"] = lambda: evaluate_fields(
-            controller, world, fields, args.trials, args.length, args.seed, history, observation
-        )
+        physics["kinematic"] = lambda: evaluate_fields(controller, world, fields, args.trials, args.length, args.seed)
     report = {}
     for backend, run in physics.items():
         start = time.perf_counter()

@@ -8,9 +8,10 @@
 Every trial of every field runs in one batched rollout (`evaluate_fields`), by SPEC.md's protocol:
 each trial its own field seed and start, drawn from `--seed`, so every controller meets the same
 fields and starts. Results: `sweep.csv` (one row per field and action mode, every figure with its
-mean, std and 95 % CI, and the paper's values beside them), `sweep.md` (the same as Markdown tables)
-and `sweep.yaml` (the full configuration of the run, for reproducing it), the three rewritten together
-after each action mode, so a later mode that fails keeps the finished ones (`complete: false`).
+mean, std and 95 % CI, and the paper's values beside Table 3's own fields: `paper_values`), `sweep.md`
+(the same as Markdown tables) and `sweep.yaml` (the full configuration of the run, for reproducing it),
+the three rewritten together after each action mode, so a later mode that fails keeps the finished ones
+(`complete: false`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from __future__ import annotations
 import csv
 import time
 from collections.abc import Callable
+from dataclasses import fields as settings_of
 from dataclasses import replace
 from pathlib import Path
 
@@ -100,14 +102,39 @@ def parse_fields(text: str, base: FieldConfig) -> dict[str, FieldConfig]:
     return fields
 
 
-def paper_values(field: FieldConfig) -> tuple | None:
-    """The paper's Table 3 row for this field, if it is one of Table 3's (and otherwise the default field)."""
-    if not isinstance(field.frequency, float | int) or not isinstance(field.amplitude, float | int):
+# the plantation's layout the paper's table was measured on (SPEC.md: the authors' own field); a world's
+# leaves, stalks and sensor are its own choices, reported beside the paper's numbers all the same
+PAPER_LAYOUT = ("row_spacing", "plant_spacing", "jitter", "gap_prob")
+_OTHER_SETTINGS = tuple(s.name for s in settings_of(FieldConfig) if s.name not in ("frequency", "amplitude"))
+
+
+def paper_values(field: FieldConfig, base: FieldConfig) -> tuple | None:
+    """The paper's Table 3 row for `field`, or None where `field` is not one of Table 3's fields.
+
+    One of Table 3's fields is `replace(base, frequency=f, amplitude=A)` for one of the table's ten (f, A),
+    `base` being the world's own field: every other setting of `field` equals `base`'s (numbers to within
+    1e-9), and `base` has the paper's layout (PAPER_LAYOUT as FieldConfig's defaults). A straight centre line
+    (A = 0 or f = 0) is the table's straight row. So `jitter=0.06`, `leaves=10` or 0.9 m rows are other
+    fields, however their f and A read."""
+    if not (_close(base, FieldConfig(), PAPER_LAYOUT) and _close(field, base, _OTHER_SETTINGS)):
         return None
-    key = (0.0, 0.0) if field.amplitude == 0 else (round(float(field.frequency), 2), round(float(field.amplitude), 2))
-    default = FieldConfig()
-    same_rows = field.row_spacing == default.row_spacing and field.plant_spacing == default.plant_spacing
-    return PAPER_TABLE3.get(key) if same_rows and field.gap_prob == 0 else None
+    f, a = field.frequency, field.amplitude
+    if not isinstance(f, float | int) or not isinstance(a, float | int):
+        return None  # a drawn (f, A) range is many fields, none of them the table's
+    key = (0.0, 0.0) if a == 0 or f == 0 else (f, a)
+    return next((row for (tf, ta), row in PAPER_TABLE3.items() if _same(tf, key[0]) and _same(ta, key[1])), None)
+
+
+def _close(one: FieldConfig, other: FieldConfig, names: tuple[str, ...]) -> bool:
+    return all(_same(getattr(one, name), getattr(other, name)) for name in names)
+
+
+def _same(a, b) -> bool:
+    """Equal settings, numbers (and each end of a range) to within 1e-9."""
+    if isinstance(a, tuple | list) and isinstance(b, tuple | list):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b, strict=True))
+    numbers = all(isinstance(v, float | int) and not isinstance(v, bool) for v in (a, b))
+    return abs(a - b) <= 1e-9 * max(1.0, abs(a), abs(b)) if numbers else a == b
 
 
 def run_sweep(
@@ -117,15 +144,15 @@ def run_sweep(
     trials: int = 15,
     length: float = 100.0,
     seed: int = 0,
-    history: int = 3,
-    observation: str = "row_map",
+    *,
     physics: str = "kinematic",
     device: str = "cpu",
     finished: Callable[[dict], None] | None = None,
 ) -> dict:
     """{action mode: {field: evaluate_fields result}} plus timing, for each controller in `controllers`
-    ({mode label: controller}); every mode meets the same fields and starts. `finished`, if given, is
-    called with the sweep so far each time a mode's rollout ends (to save it before the next starts)."""
+    ({mode label: croprl.controllers.Controller}, each in an env built for what it reads); every mode meets
+    the same fields and starts. `finished`, if given, is called with the sweep so far each time a mode's
+    rollout ends (to save it before the next starts)."""
     from croprl.evaluate.protocol import evaluate_fields
     from croprl.sim.physics import BACKENDS
 
@@ -143,8 +170,7 @@ def run_sweep(
                       f"{time.time() - start:5.0f} s", flush=True)
 
         results[mode] = evaluate_fields(
-            controller, world, fields, trials, length, seed, history, observation, device, progress=progress,
-            physics=physics,
+            controller, world, fields, trials, length, seed, device=device, progress=progress, physics=physics
         )
         seconds[mode] = time.time() - start
         # every trial has ended (most before the time cap): the line says so
@@ -154,8 +180,9 @@ def run_sweep(
     return {"results": results, "seconds": seconds}
 
 
-def rows(sweep: dict, fields: dict[str, FieldConfig], meta: dict) -> list[dict]:
-    """One CSV row per (action mode, field)."""
+def rows(sweep: dict, fields: dict[str, FieldConfig], meta: dict, base: FieldConfig) -> list[dict]:
+    """One CSV row per (action mode, field); the paper's values where the field is Table 3's on `base`, the
+    world's own field (`paper_values`)."""
     out = []
     for mode, per_field in sweep["results"].items():
         for name, result in per_field.items():
@@ -164,7 +191,7 @@ def rows(sweep: dict, fields: dict[str, FieldConfig], meta: dict) -> list[dict]:
             for metric in METRICS:
                 s = result["summary"][metric]
                 row.update({f"{metric}_mean": s["mean"], f"{metric}_std": s["std"], f"{metric}_ci95": s["ci95"]})
-            paper = paper_values(field)
+            paper = paper_values(field, base)
             names = ("paper_distance_mean", "paper_distance_std", "paper_time_mean", "paper_time_std")
             row.update(dict(zip(names, paper if paper else ("",) * 4, strict=True)))
             out.append(row)
@@ -233,16 +260,17 @@ def evaluate_from_args(args) -> dict:
     if args.policy:
         from croprl.policy.controller import load_policy
 
-        policy = load_policy(args.policy, device=args.device)
+        # --world also says what a plain rsl-rl checkpoint (no croprl config) was trained in
+        policy = load_policy(args.policy, device=args.device, world=args.world)
         world = load_world(args.world) if args.world else policy.world
         modes = ("sampled", "deterministic") if args.actions == "both" else (args.actions,)
         controllers = {mode: policy.controller(sampled=mode == "sampled", seed=args.seed) for mode in modes}
-        history, observation, name = policy.history, policy.observation, f"policy {policy.path}"
+        name = f"policy {policy.path}"
         label = Path(args.policy).stem if Path(args.policy).is_file() else Path(args.policy).name
     else:
         world = load_world(args.world or "default")
         controllers = {"deterministic": make_controller(args.controller, world)}
-        history, observation, name, label = 3, "row_map", f"controller {args.controller}", args.controller
+        name, label = f"controller {args.controller}", args.controller
     fields = parse_fields(args.fields, world.field)
     out_dir = Path(args.out or f"eval/{label}-{world.name}-{args.physics}")
     check_writable(out_dir / "sweep.csv", "--out")  # before the sweep, not after its minutes
@@ -262,12 +290,12 @@ def evaluate_from_args(args) -> dict:
         done = list(sweep["results"])
         config = {**meta, "fields": {k: _field_dict(v) for k, v in fields.items()}, "seconds": sweep["seconds"],
                   "actions": done, "complete": done == list(controllers), "world_config": world.to_dict()}
-        saved["table"] = rows(sweep, fields, meta)
+        saved["table"] = rows(sweep, fields, meta, world.field)
         saved["paths"] = write(saved["table"], config, out_dir, title)
 
     sweep = run_sweep(
-        controllers, world, fields, args.trials, args.length, args.seed, history, observation, args.physics,
-        args.device, finished=save,
+        controllers, world, fields, args.trials, args.length, args.seed, physics=args.physics, device=args.device,
+        finished=save,
     )
     table, paths = saved["table"], saved["paths"]
     print(markdown(table, title))

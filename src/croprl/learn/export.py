@@ -1,11 +1,11 @@
 """`croprl export`: a trained policy as `policy.onnx` plus the JSON the robot runtime preprocesses by.
 
-The ONNX graph is the actor's deterministic path, observation normalizer included (an identity for
-croprl's presets, which train without one), with a dynamic batch axis: input "obs" (batch,
-tau * 30 * 30 [+ 1]) float32, the row-map history oldest first as `CropRowEnv` flattens it (then
-the last action, for a policy trained with `env.last_command`: `policy_io.actor_input`); output
-"actions" (batch, 1), the mean action a (omega = clip(a, -1, 1) * omega_max; the runtime clips).
-rsl-rl's own exporter fixes the batch at 1, hence this one.
+The ONNX graph is the actor's deterministic path, observation normalizer included (rsl-rl's running
+mean and std with `actor.obs_normalization`; an identity without, as croprl's presets train), with a
+dynamic batch axis: input "obs" (batch, tau * 30 * 30 [+ 1]) float32, the row-map history oldest
+first as `CropRowEnv` flattens it (then the last action, for a policy trained with `env.last_command`:
+`policy_io.actor_input`); output "actions" (batch, 1), the mean action a (omega = clip(a, -1, 1) *
+omega_max; the runtime clips). rsl-rl's own exporter fixes the batch at 1, hence this one.
 """
 
 from __future__ import annotations
@@ -86,9 +86,10 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
 
     The default output directory is the run directory (or the checkpoint's directory)."""
     loaded = load_policy(run_or_checkpoint)
-    if loaded.observation != "row_map":
+    inputs = loaded.inputs
+    if inputs.observation != "row_map":
         raise ValueError(
-            f"{loaded.path} was trained on {loaded.observation!r} observations; only row-map policies can be exported"
+            f"{loaded.path} was trained on {inputs.observation!r} observations; only row-map policies can be exported"
         )
     check_finite(loaded.actor, loaded.path)
     world = loaded.world
@@ -101,12 +102,11 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
     onnx_path, json_path = out_dir / "policy.onnx", out_dir / "policy.json"
     check_writable(onnx_path, "--out")  # before the graph is built
 
-    size = loaded.history * world.row_map.cells_x * world.row_map.cells_y + int(loaded.last_command)
-    model = onnx_bytes(loaded.actor, size)
+    model = onnx_bytes(loaded.actor, inputs.actor_size())
 
     lidar, robot = world.lidar.nominal(), world.robot.nominal()  # the robot deployed: one, not a range
     config = DeployConfig(
-        row_map=world.row_map,
+        inputs=inputs,
         sensor=SensorConfig(
             elevations_deg=tuple(lidar.elevations_deg),
             rings=tuple(lidar.rings),
@@ -116,15 +116,12 @@ def export_policy(run_or_checkpoint: str | Path, out_dir: str | Path | None = No
             mount_y=lidar.mount_y,
             mount_height=lidar.mount_height,
         ),
-        history=loaded.history,
         speed=robot.speed,
         omega_max=robot.omega_max,
         control_dt=robot.control_dt,
         model_file=onnx_path.name,
         model_sha256=hashlib.sha256(model).hexdigest(),
-        observation_size=size,
         croprl_version=__version__,
-        last_command=loaded.last_command,
         # no croprl world trains in corridors bounded on one side only: the robot stops there
         # (croprl.deploy.corridor). A world that does will say so here, from its own tree, never a flag
         one_sided_corridors=False,

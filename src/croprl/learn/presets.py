@@ -43,9 +43,18 @@ PAPER: dict = {
         "use_mixed_precision": False,
         # None, or rsl-rl's symmetry extension's config (croprl.learn.symmetry: the task's left-right mirror)
         "symmetry_cfg": None,
+        # None, or rsl-rl's random network distillation (an intrinsic reward for novel observations):
+        # {num_outputs, predictor_hidden_dims, target_hidden_dims[, weight, weight_schedule, learning_rate,
+        # activation, state_normalization, reward_normalization]}, passed to rsl-rl as given
+        "rnd_cfg": None,
     },
-    "actor": {"hidden_dims": [512, 256, 128], "activation": "elu", "init_std": 1.0, "min_std": 0.0},
-    "critic": {"hidden_dims": [512, 256, 128], "activation": "elu", "observation": "policy"},
+    # obs_normalization: rsl-rl's running mean/std normalizer before the MLP (exported with the actor)
+    "actor": {
+        "hidden_dims": [512, 256, 128], "activation": "elu", "init_std": 1.0, "min_std": 0.0, "obs_normalization": False
+    },
+    "critic": {
+        "hidden_dims": [512, 256, 128], "activation": "elu", "observation": "policy", "obs_normalization": False
+    },
     "eval": {"interval": 10, "trials": 8, "length": 30.0},  # periodic evaluation on the training field
     "final_eval": {"trials": 15, "length": 100.0},  # after training: SPEC.md's protocol, straight and training field
     "save_interval": 50,
@@ -58,6 +67,10 @@ PAPER: dict = {
     # None, or {"start": a world, "widen_until": fraction of the iterations[, "hold": ranges drawn
     # whole from the start]}: croprl.learn.curriculum
     "curriculum": None,
+    # rsl-rl's logger: tensorboard, or wandb / neptune (TensorBoard files are written beside them too),
+    # logging to the project logger_project
+    "logger": "tensorboard",
+    "logger_project": "croprl",
 }
 
 
@@ -111,6 +124,21 @@ PRESETS["robust"] = _derive(
 
 DEFAULT_PRESET = "cpu"
 
+# rsl-rl's loggers by croprl's name: the package each needs beyond the sim extra (None: none)
+LOGGERS = {"tensorboard": None, "wandb": "wandb", "neptune": "neptune"}
+# rsl-rl's random network distillation: the keys a config gives (rsl-rl adds num_states and obs_groups)
+# weight is required: rsl-rl scales it by the env's step at the first step, without a default
+RND_REQUIRED = ("num_outputs", "predictor_hidden_dims", "target_hidden_dims", "weight")
+RND_OPTIONAL = ("activation", "state_normalization", "reward_normalization", "weight_schedule", "learning_rate")
+# keys an rsl-rl user may reach for that croprl spells otherwise: the unknown-key error says where
+RSL_RL_NAMES = {
+    "empirical_normalization": "rsl-rl 5 normalizes inside each model: set actor.obs_normalization and "
+    "critic.obs_normalization",
+    "policy": "rsl-rl 5 configures the actor and the critic apart: set actor.* and critic.*",
+    "wandb_project": "croprl names the project of either logger: set logger_project",
+    "neptune_project": "croprl names the project of either logger: set logger_project",
+}
+
 
 def resolve(preset: str, overrides: dict | None = None, world: str | None = None) -> dict:
     """A preset with its whole world tree, in `world` (a built-in name or a world file) if given,
@@ -132,6 +160,8 @@ def resolve(preset: str, overrides: dict | None = None, world: str | None = None
                 raise ValueError(f"unknown config key {dotted!r}: {'.'.join(keys[: depth + 1])} is not a section")
             node = node[key]
         if keys[-1] not in node:
+            if keys[-1] in RSL_RL_NAMES:
+                raise ValueError(f"unknown config key {dotted!r}: {RSL_RL_NAMES[keys[-1]]}")
             section = ".".join(keys[:-1]) or "the config"
             raise ValueError(f"unknown config key {dotted!r}; {section} has {', '.join(node)}")
         node[keys[-1]] = value
@@ -177,9 +207,19 @@ _CHECKS = (
     ("actor.min_std", spec.number(at_least=0)),
     ("critic.hidden_dims", spec.sequence(spec.whole(at_least=1, at_most=2**16), 1, 16)),
     ("critic.observation", spec.choice("policy", "privileged")),
+    ("actor.obs_normalization", spec.flag()),
+    ("critic.obs_normalization", spec.flag()),
+    ("logger", spec.choice(*LOGGERS)),
+    ("logger_project", spec.text()),
 )
 # keys a config saved before they existed lacks: absent, they take the preset's value
-_ADDED_LATER = {"env.last_command": False}
+_ADDED_LATER = {
+    "env.last_command": False,
+    "actor.obs_normalization": False,
+    "critic.obs_normalization": False,
+    "logger": "tensorboard",
+    "logger_project": "croprl",
+}
 
 
 _REQUIRED = object()
@@ -219,6 +259,76 @@ def validate(cfg: dict) -> None:
     device = cfg["device"]
     if not (isinstance(device, str) and (device == "cpu" or device == "cuda" or device.startswith("cuda:"))):
         raise ValueError(f"config: device must be cpu, cuda or cuda:N, got {device!r}")
+    if cfg["algorithm"].get("class_name", "PPO") != "PPO":
+        raise ValueError(
+            f"config: algorithm.class_name must be PPO, got {cfg['algorithm']['class_name']!r}: croprl trains with "
+            "rsl-rl's PPO only (its Distillation needs a trained teacher policy and a runner croprl does not have)"
+        )
+    check_rnd(cfg["algorithm"].get("rnd_cfg"))
+    check_logger(_at(cfg, "logger", "tensorboard"))
+
+
+def check_rnd(rnd) -> None:
+    """rsl-rl's RND config: None, or the keys its RandomNetworkDistillation takes from a config."""
+    if rnd is None:
+        return
+    if not isinstance(rnd, dict):
+        raise ValueError(f"config: algorithm.rnd_cfg must be null or a mapping, got {rnd!r}")
+    for key in ("num_states", "obs_groups"):
+        if key in rnd:
+            raise ValueError(f"config: algorithm.rnd_cfg.{key} is set by rsl-rl from the env's observations: drop it")
+    missing = [key for key in RND_REQUIRED if key not in rnd]
+    unknown = sorted(set(rnd) - set(RND_REQUIRED) - set(RND_OPTIONAL))
+    if missing or unknown:
+        problem = f"lacks {', '.join(missing)}" if missing else f"has unknown key(s) {', '.join(unknown)}"
+        raise ValueError(
+            f"config: algorithm.rnd_cfg {problem}; it takes {', '.join(RND_REQUIRED)} and optionally "
+            f"{', '.join(RND_OPTIONAL)}"
+        )
+    dims = spec.sequence(spec.whole(at_least=-1, at_most=2**16), 1, 16)  # -1: as wide as the input (rsl-rl's)
+    for key, value_spec in (
+        ("num_outputs", spec.whole(at_least=1)),
+        ("predictor_hidden_dims", dims),
+        ("target_hidden_dims", dims),
+        ("weight", spec.number(at_least=0)),
+        ("learning_rate", spec.number(above=0)),
+        ("state_normalization", spec.flag()),
+        ("reward_normalization", spec.flag()),
+    ):
+        if key in rnd:
+            spec.check_value(f"config: algorithm.rnd_cfg.{key}", rnd[key], value_spec)
+            if value_spec is dims and 0 in rnd[key]:
+                raise ValueError(f"config: algorithm.rnd_cfg.{key} holds a layer of width 0, got {rnd[key]!r}")
+    schedule = rnd.get("weight_schedule")
+    if schedule is not None and not (
+        isinstance(schedule, dict) and schedule.get("mode") in ("constant", "step", "linear")
+    ):
+        raise ValueError(
+            "config: algorithm.rnd_cfg.weight_schedule must be null or {mode: constant, step or linear, ...}, "
+            f"got {schedule!r}"
+        )
+
+
+def check_logger(logger: str) -> None:
+    """A wandb or neptune logger whose package is missing is one line now, not an ImportError at iteration 1."""
+    package = LOGGERS[logger]
+    if package is None:
+        return
+    import importlib.util
+
+    try:
+        found = importlib.util.find_spec(package) is not None
+    except ValueError:  # in sys.modules without a spec: imported, so there
+        found = True
+    if not found:
+        raise ValueError(f"config: logger {logger} needs the {package} package, which is not installed: "
+                         f"pip install {package}")
+    if logger == "neptune":
+        import os
+
+        unset = [name for name in ("NEPTUNE_API_TOKEN", "NEPTUNE_USERNAME") if not os.environ.get(name)]
+        if unset:
+            raise ValueError(f"config: logger neptune needs {' and '.join(unset)} set in the environment")
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

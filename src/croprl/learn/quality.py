@@ -34,8 +34,6 @@ def meets_target(actor, cfg: dict, trials: int, length: float, seed: int = 7) ->
             trials=trials,
             length=length,
             seed=seed,
-            history=cfg["env"]["history"],
-            observation=cfg["env"]["observation"],
         )
         result[name] = out["summary"]
         if result["straight"]["success"]["mean"] < 1.0:

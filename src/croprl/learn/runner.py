@@ -4,6 +4,8 @@ The loop (rollout, NaN check, PPO update, logging) is rsl-rl's `learn`. croprl e
 runner's seams: `_configure_multi_gpu` (gloo on CPU, where rsl-rl only knows NCCL), `save`/`load`
 (croprl's atomic checkpoints carrying the run config, not rsl-rl's model_{it}.pt files), and the
 logger's per-iteration hook (periodic evaluation, best checkpoint, time-to-quality snapshots).
+rsl-rl's own options (its logger, RND, observation normalization) reach it from the run's config
+through `run_config.rsl_rl_config`, and its checkpoints carry what its own `load` reads (`iter`).
 
 Iterations: rsl-rl numbers them from 0 and logs iteration `it` at step `it`; croprl's checkpoints
 and its `iterations` config count completed iterations (it + 1), so a resumed run starts rsl-rl's
@@ -195,8 +197,6 @@ class CropRowRunner(OnPolicyRunner):
                 trials=e["trials"],
                 length=e["length"],
                 seed=12345,
-                history=cfg["env"]["history"],
-                observation=cfg["env"]["observation"],
                 device=cfg["device"],
             )
             scalars[f"Eval/{mode}_distance"] = out["summary"]["distance"]["mean"]
@@ -220,9 +220,11 @@ class CropRowRunner(OnPolicyRunner):
 
     def _save_as(self, name: str) -> None:
         if self.writes:
-            save_checkpoint(self.state(), self.run_dir / "checkpoints" / f"{name}.pt")
+            path = save_checkpoint(self.state(), self.run_dir / "checkpoints" / f"{name}.pt")
             if name == "latest":
                 self._last_save = time.time()
+            # as rsl-rl's own save: W&B and Neptune upload the checkpoint (TensorBoard keeps files only)
+            self.logger.save_model(str(path), self.iterations_done)
 
     def save_policy(self) -> None:
         """The final actor: policy.pt; and the thread counts its updates ran at: torch_threads.yaml."""

@@ -42,9 +42,9 @@ def mirror(env, obs: TensorDict | None = None, actions: torch.Tensor | None = No
     Either may be None (rsl-rl asks for one at a time), and comes back None. `env` is the CropRowEnv
     whose observations these are: its row map's shape, and whether it observes row maps at all."""
     if obs is not None:
-        if env.cfg.observation != "row_map":
+        if env.inputs.observation != "row_map":
             # a raw scan is a list of rays in firing order: mirroring y leaves them in the wrong order
-            raise ValueError(f"mirror symmetry is defined for row-map observations, not {env.cfg.observation!r}")
+            raise ValueError(f"mirror symmetry is defined for row-map observations, not {env.inputs.observation!r}")
         row_map = env.world.row_map
         if abs(row_map.y_min + row_map.y_length / 2) > 1e-9:
             raise ValueError(f"mirror symmetry needs a row map centred on the sensor's x axis; this one spans "
@@ -53,7 +53,7 @@ def mirror(env, obs: TensorDict | None = None, actions: torch.Tensor | None = No
         mirrored = {}
         for key, value in obs.items():
             if key == "policy":
-                mirrored[key] = mirror_actor_input(value, cells, env.cfg.last_command)
+                mirrored[key] = mirror_actor_input(value, cells, env.inputs.last_command)
             elif key == "privileged":
                 mirrored[key] = value * torch.tensor(PRIVILEGED_MIRROR, dtype=value.dtype, device=value.device)
             else:

@@ -186,11 +186,23 @@ def shape_changes(before: dict, after: dict) -> str:
         ("actor.hidden_dims", lambda c: list(c["actor"]["hidden_dims"])),
         ("critic.hidden_dims", lambda c: list(c["critic"]["hidden_dims"])),
         ("critic.observation", lambda c: c["critic"]["observation"]),
+        # a normalizer's statistics and RND's networks are weights too
+        ("actor.obs_normalization", lambda c: bool(c["actor"].get("obs_normalization", False))),
+        ("critic.obs_normalization", lambda c: bool(c["critic"].get("obs_normalization", False))),
+        ("algorithm.rnd_cfg's networks", _rnd_shapes),
     ):
         old, new = read(before), read(after)
         if old != new:
             differ.append(f"{name} {old} -> {new}")
     return ", ".join(differ)
+
+
+def _rnd_shapes(cfg: dict):
+    rnd = cfg["algorithm"].get("rnd_cfg")
+    if rnd is None:
+        return None
+    keys = ("num_outputs", "predictor_hidden_dims", "target_hidden_dims", "state_normalization", "reward_normalization")
+    return {key: rnd.get(key) for key in keys}
 
 
 def describe_changes(changes: dict, most: int = 6) -> str:
@@ -238,8 +250,6 @@ def final_report(runner: CropRowRunner, run_dir: Path) -> dict:
                 trials=e["trials"],
                 length=e["length"],
                 seed=2024,
-                history=cfg["env"]["history"],
-                observation=cfg["env"]["observation"],
                 device=cfg["device"],
             )
             s = out["summary"]

@@ -3,64 +3,60 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 
 import torch
 from rsl_rl.models import MLPModel
-from tensordict import TensorDict
 
+from croprl.controllers import Controller, Observation
 from croprl.policy.checkpoint import CheckpointError, load_checkpoint
-from croprl.policy.run_config import build_actor, reads_last_command, upgrade_config, world_of
-from croprl.policy_io import actor_input
-from croprl.rowmap import RowMapConfig
+from croprl.policy.rsl_rl_checkpoint import is_rsl_rl_checkpoint, load_rsl_rl_policy
+from croprl.policy.run_config import build_actor, inputs_of, upgrade_config, world_of
+from croprl.policy_io import PolicyInputs
 from croprl.world import WorldConfig
 
 
-class PolicyController:
+class PolicyController(Controller):
     """An rsl-rl actor: mean actions, or actions sampled from its Gaussian as the paper did.
 
-    An actor trained with `env.last_command` also reads its own last action: the controller keeps
-    it, as the robot's runtime does (`croprl.deploy.RowFollower`), and appends it to the env's row
-    maps with the env's own code (`policy_io.actor_input`), 0 at the start of a rollout.
+    `inputs` is what the actor was trained to read, and part of the policy, as its policy.json is on
+    the robot: evaluation builds its env from them (`croprl.evaluate.protocol`), so that the env
+    hands the actor its whole input, drawn with its own row map in whatever world judges it, and,
+    for an actor trained with `env.last_command`, its last action appended by the same code as in
+    training (`CropRowEnv`, through `policy_io`)."""
 
-    `row_map` is the row map the actor was trained on: part of the policy, as its policy.json is on
-    the robot, so that an evaluation in another world still draws the maps it reads (None: the
-    world's)."""
-
-    needs_points = False
-
-    def __init__(
-        self, actor, sampled: bool, seed: int = 0, last_command: bool = False, row_map: RowMapConfig | None = None
-    ):
-        self.actor, self.sampled, self.seed, self.last_command = actor, sampled, seed, last_command
-        self.row_map = row_map
+    def __init__(self, actor, inputs: PolicyInputs, sampled: bool, seed: int = 0):
+        if not isinstance(inputs, PolicyInputs):
+            raise ValueError(f"PolicyController.inputs must be a policy_io.PolicyInputs, got {inputs!r}")
+        self.actor, self.inputs, self.sampled, self.seed = actor, inputs, sampled, seed
+        # a raw scan's width is the sensor's: only the actor itself knows it
+        self.input_width = inputs.actor_size() if inputs.observation == "row_map" else None
         self.generator = torch.Generator().manual_seed(seed)
-        self.last_action: torch.Tensor | None = None
 
     @classmethod
     def for_run(cls, actor, cfg: dict, sampled: bool, seed: int = 0) -> PolicyController:
-        """The controller of an actor that the run `cfg` trained: it feeds what that run's actor read."""
-        return cls(
-            actor, sampled=sampled, seed=seed, last_command=reads_last_command(cfg), row_map=world_of(cfg).row_map
-        )
+        """The controller of an actor that the run `cfg` trained: it reads what that run's actor read."""
+        return cls(actor, inputs_of(cfg), sampled=sampled, seed=seed)
 
     def reset(self, num_envs: int, device) -> None:
         self.generator = torch.Generator().manual_seed(self.seed)
-        self.last_action = torch.zeros(num_envs, device=device) if self.last_command else None
 
     def __call__(self, observation) -> torch.Tensor:
-        obs = observation.policy if hasattr(observation, "policy") else observation
-        if self.last_command:
-            if self.last_action is None or self.last_action.shape[0] != obs.batch_size[0]:
-                raise RuntimeError("PolicyController.reset(num_envs, device) must come before the first step")
-            obs = TensorDict({"policy": actor_input(obs["policy"], self.last_action)}, batch_size=obs.batch_size)
+        obs = observation.policy if isinstance(observation, Observation) else observation
+        width = obs["policy"].shape[-1]
+        if self.input_width is not None and width != self.input_width:
+            last = " and its last action" if self.inputs.last_command else ""
+            raise ValueError(
+                f"this policy reads {self.input_width} numbers ({self.inputs.history} row maps{last}), the "
+                f"observation holds {width}: drive it in an env built from its inputs "
+                "(EnvConfig(inputs=controller.inputs), as croprl.evaluate.protocol does)"
+            )
         actions = self.actor(obs)
         if self.sampled:
             self.actor.distribution.update(actions)
             noise = torch.randn(actions.shape, generator=self.generator).to(actions.device)
             actions = actions + self.actor.output_std * noise
-        if self.last_command:
-            self.last_action = actions.reshape(-1).clip(-1.0, 1.0)
         return actions
 
 
@@ -71,25 +67,17 @@ class LoadedPolicy:
     path: Path  # the checkpoint read
 
     @property
-    def history(self) -> int:
-        return int(self.config["env"]["history"])
-
-    @property
-    def observation(self) -> str:
-        return str(self.config["env"]["observation"])
-
-    @property
     def world(self) -> WorldConfig:
         """The world the run trained in, as its checkpoint saved it."""
         return world_of(self.config)
 
-    @property
-    def last_command(self) -> bool:
-        """Whether the actor reads its last action after the row maps (`env.last_command`)."""
-        return reads_last_command(self.config)
+    @cached_property
+    def inputs(self) -> PolicyInputs:
+        """What the actor reads: its frames, their row map and whether its last action follows them."""
+        return inputs_of(self.config)
 
     def controller(self, sampled: bool, seed: int = 0) -> PolicyController:
-        return PolicyController.for_run(self.actor, self.config, sampled=sampled, seed=seed)
+        return PolicyController(self.actor, self.inputs, sampled=sampled, seed=seed)
 
 
 def checkpoint_path(path: str | Path) -> Path:
@@ -105,10 +93,14 @@ def checkpoint_path(path: str | Path) -> Path:
     return path
 
 
-def load_policy(path: str | Path, device: str = "cpu") -> LoadedPolicy:
+def load_policy(path: str | Path, device: str = "cpu", world: str | Path | WorldConfig | None = None) -> LoadedPolicy:
     """Rebuild the actor a croprl run trained, from its checkpoint's weights and config (its world
-    included: a checkpoint from before whole world trees loads with a warning naming what it assumes)."""
+    included: a checkpoint from before whole world trees loads with a warning naming what it assumes).
+    A plain rsl-rl checkpoint (its own runner's model_<it>.pt) carries no config: it is read in `world`
+    (`croprl.policy.rsl_rl_checkpoint`); a croprl checkpoint ignores `world`, its own is in it."""
     ckpt = checkpoint_path(path)
+    if is_rsl_rl_checkpoint(ckpt):
+        return load_rsl_rl_policy(ckpt, world, device)
     payload = load_checkpoint(ckpt, map_location=device)
     for key in ("actor_state_dict", "config"):
         if key not in payload:

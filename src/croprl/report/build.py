@@ -8,8 +8,10 @@ It evaluates the committed default-preset policy (report/policy.pt), the robust 
 sweep in the `default`, `clean` and `rough` worlds (and in MuJoCo with --mujoco), draws the
 paper's figures (training curves of the three settings from the TensorBoard logs under
 report/logs/, trajectories of the baseline and the no-history policy, distance box plots, the
-downsampling figure) and writes the tables beside the paper's numbers. Every number in the page
-is measured by this command; nothing is typed in except the paper's own values.
+downsampling figure) and writes the page: first Table 3's successes as a heat map (croprl.report.heatmap), then
+a compact table per world and physics beside the paper's numbers (for Table 3's own fields only), then each
+sweep's full table. Every number in the page is measured by this command; nothing is typed in except the
+paper's own values. Each sweep is announced as `sweep k of N` with the time so far and an ETA.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ SETTINGS = {"baseline": "baseline (tau = 3, row maps)", "no-history": "no histor
 def build(args) -> Path:
     from croprl.controllers import make_controller
     from croprl.policy.controller import load_policy
+    from croprl.report.heatmap import success_heatmap
     from croprl.world import make_world
 
     out = Path(args.out)
@@ -39,41 +42,57 @@ def build(args) -> Path:
     worlds = {name: make_world(name) for name in ("default", "clean", "rough")}
     tables, timings = {}, {}
     backends = ("kinematic", "mujoco") if args.mujoco else ("kinematic",)
+    # MuJoCo's second opinion is on the honest world only (a sweep takes ~11 min)
+    planned = [(w, p) for w in worlds for p in backends if p == "kinematic" or w == "default"]
+    total, sweep_number = len(planned) * (3 + (robust is not None)), 0  # policy, geometric, oracle (+ robust)
     for world_name, world in worlds.items():
         fields = S.table3_fields(world.field)
         for physics in backends:
-            if physics == "mujoco" and world_name != "default":
-                continue  # MuJoCo's second opinion is on the honest world only (a sweep takes ~11 min)
+            if (world_name, physics) not in planned:
+                continue
             # in MuJoCo the policy's mean actions only: the point there is the physics, not the exploration
             modes = ("deterministic",) if physics == "mujoco" else ("sampled", "deterministic")
+            # each controller says what it reads (a policy its own frames and row map): run_sweep builds for it
             runs = {
-                "policy": ({m: policy.controller(m == "sampled", args.seed) for m in modes},
-                           policy.history, policy.observation),
-                "geometric": ({"deterministic": make_controller("geometric", world)}, 3, "row_map"),
-                # the robust preset's policy (issue 13), in this world, not the distribution it trained on
+                "policy": {m: policy.controller(m == "sampled", args.seed) for m in modes},
+                "geometric": {"deterministic": make_controller("geometric", world)},
                 # the limit: what the robot itself can drive (privileged, not deployable)
-                "oracle": ({"deterministic": make_controller("oracle", world)}, 3, "row_map"),
+                "oracle": {"deterministic": make_controller("oracle", world)},
             }
             if robust is not None:
-                runs["robust"] = ({m: robust.controller(m == "sampled", args.seed) for m in modes},
-                                  robust.history, robust.observation)
-            for who, (controllers, history, observation) in runs.items():
+                # the robust preset's policy (issue 13), in this world, not the distribution it trained on
+                runs["robust"] = {m: robust.controller(m == "sampled", args.seed) for m in modes}
+            for who, controllers in runs.items():
                 key = f"{who}-{world_name}-{physics}"
-                print(f"croprl report: {key} ({len(fields)} fields x {args.trials} trials x {args.length:g} m)",
-                      flush=True)
-                result = S.run_sweep(controllers, world, fields, args.trials, args.length, args.seed, history,
-                                     observation, physics)
+                sweep_number += 1
+                what = f"{key}, {len(fields)} fields x {args.trials} trials x {args.length:g} m"
+                print(progress_line(sweep_number, total, what, time.time() - started), flush=True)
+                result = S.run_sweep(controllers, world, fields, args.trials, args.length, args.seed, physics=physics)
                 meta = {"controller": who, "world": world_name, "physics": physics, "trials": args.trials,
                         "length": args.length, "seed": args.seed}
-                table = S.rows(result, fields, meta)
+                table = S.rows(result, fields, meta, world.field)
                 S.write(table, {**meta, "seconds": result["seconds"]}, out / "sweeps" / key, key)
                 tables[key], timings[key] = (table, result), result["seconds"]
     figures = _figures(args, policy, worlds, tables, curves, out)
     figures.update(_robust_figures(args, out))
+    figures["heatmap"] = str(success_heatmap({k: table for k, (table, _) in tables.items()},
+                                             out / "figures" / "table3_heatmap.png"))
     page = _page(args, policy, tables, timings, figures, time.time() - started, robust)
     write_text(out / "REPORT.md", page)
     print(f"wrote {out / 'REPORT.md'} in {time.time() - started:.0f} s")
     return out / "REPORT.md"
+
+
+def progress_line(k: int, total: int, what: str, elapsed: float) -> str:
+    """`croprl report: sweep k of N: WHAT ... (elapsed, ETA)`, before sweep k; the ETA is the mean of the
+    sweeps so far times those left (a rough one: a MuJoCo sweep takes several kinematic ones' time)."""
+    eta = f"ETA {_duration(elapsed / (k - 1) * (total - k + 1))}" if k > 1 else "ETA after the first sweep"
+    return f"croprl report: sweep {k} of {total}: {what} ... ({_duration(elapsed)} elapsed, {eta})"
+
+
+def _duration(seconds: float) -> str:
+    minutes, secs = divmod(round(seconds), 60)
+    return f"{minutes} min {secs:02d} s" if minutes else f"{secs} s"
 
 
 def _training_logs(logs: Path) -> dict[str, Path]:
@@ -105,10 +124,10 @@ def _figures(args, policy, worlds, tables, runs: dict, out: Path) -> dict[str, s
                                                   title="the paper's three settings, default world"))
         made["budgets"] = _budgets(runs)
     world = worlds["default"]
-    controllers = {"baseline (tau = 3)": (policy.controller(True, args.seed), policy.history)}
+    controllers = {"baseline (tau = 3)": policy.controller(True, args.seed)}
     if Path(args.no_history_policy).exists():
         other = load_policy(args.no_history_policy)
-        controllers["no history (tau = 1)"] = (other.controller(True, args.seed), other.history)
+        controllers["no history (tau = 1)"] = other.controller(True, args.seed)
     trajectory_stats = figures.trajectory_figure(
         controllers, world, out / "figures" / "trajectories.png", trials=10, length=min(10.0, args.length),
         seed=args.seed,
@@ -153,6 +172,7 @@ def _page(args, policy, tables, timings, figures: dict, seconds: float, robust=N
         f"{seconds / 60:.0f} min on this 2-core CPU); reproduce one table with",
         f"`croprl eval --policy {args.policy}` or `croprl eval --controller geometric`.",
         "",
+        *_glance(rel),
         "## Setup",
         "",
         f"- Policy: `{args.policy}`, trained by `croprl train --seed {cfg['seed']}` (preset `{cfg['preset']}`: "
@@ -222,25 +242,51 @@ def _page(args, policy, tables, timings, figures: dict, seconds: float, robust=N
     return "\n".join(lines)
 
 
+def _glance(rel: dict[str, str]) -> list[str]:
+    """The page's first figure: Table 3's successes by field and controller, a panel per world and physics."""
+    if "heatmap" not in rel:
+        return []
+    return ["## Table 3 at a glance", "", f"![Table 3 successes by field and controller]({rel['heatmap']})", "",
+            "Successes per Table 3 field (colour: the success rate; in each cell successes / trials and the mean "
+            "distance), a column per controller and action mode, the oracle (the robot's limit, not deployable) "
+            "last, a panel per world and physics. The controllers and worlds are described under Setup; the tables "
+            "below hold the same numbers with the paper's beside them.", ""]
+
+
+MAX_COLUMNS = 8  # a table a page can show: field, the paper's value and six controller columns
+
+
 def _comparison(tables) -> list[str]:
-    """Table 3 at a glance: mean distance per field, ours beside the paper's (and the oracle's, the limit)."""
-    cols = [k for k in tables]
-    header = "| field | paper (IsaacSim) | " + " | ".join(
-        f"{k} ({mode})" for k in cols for mode in dict.fromkeys(r["actions"] for r in tables[k][0])
-    ) + " |"
-    length = tables[cols[0]][0][0]["length"]
-    lines = [f"## Table 3: mean distance along a {length:g} m row (m)", "", header,
-             "|" + "---|" * (2 + sum(len(dict.fromkeys(r["actions"] for r in tables[k][0])) for k in cols))]
-    first = tables[cols[0]][0]
-    for name in dict.fromkeys(r["field"] for r in first):
-        paper = next(r for r in first if r["field"] == name)["paper_distance_mean"]
-        cells = [f"{paper:.2f}" if paper != "" else "–"]
-        for k in cols:
-            for r in (r for r in tables[k][0] if r["field"] == name):
-                cells.append(f"{r['distance_mean']:.2f} ({r['success_mean'] * r['trials']:.0f}/{r['trials']})")
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "Cells: mean distance (successes / trials). Full tables with std, 95 % CI, time, path length and",
-              "lateral deviation follow.", ""]
+    """Table 3 compactly: a table per world and physics, mean distance (successes / trials) per field and
+    controller, the paper's value first (for Table 3's fields only) and the oracle last."""
+    from croprl.report.heatmap import field_names, labels, panels
+
+    first = next(row for table, _ in tables.values() for row in table)
+    lines = [f"## Table 3: mean distance along a {first['length']:g} m row (m)", "",
+             "Cells: mean distance (successes / trials). 'paper' is IsaacSim's mean distance on its 100 m rows, given "
+             "only for Table 3's own fields (the world's field with the table's f and A, croprl.evaluate.sweep."
+             "paper_values). Full tables with std, 95 % CI, time, path length and lateral deviation follow.", ""]
+    for (world, physics), columns in panels({k: table for k, (table, _) in tables.items()}).items():
+        names = field_names(columns)
+        paper = {r["field"]: r["paper_distance_mean"] for rows in columns.values() for r in rows
+                 if r["paper_distance_mean"] != ""}  # a field's paper value: the same in every column
+        shown = bool(paper)
+        width = MAX_COLUMNS - 1 - shown
+        keys, heads = list(columns), labels(columns, " ")
+        for start in range(0, len(keys), width):  # more controllers than a table holds: several tables
+            chunk = keys[start:start + width]
+            lines += [f"### {world} world, {physics} physics", "",
+                      "| field | " + ("paper (IsaacSim, 100 m) | " if shown else "")
+                      + " | ".join(heads[start:start + width]) + " |",
+                      "|" + "---|" * (1 + shown + len(chunk))]
+            for name in names:
+                cells = [f"{float(paper[name]):.2f}" if name in paper else "–"] if shown else []
+                for key in chunk:
+                    row = next((r for r in columns[key] if r["field"] == name), None)
+                    cells.append("–" if row is None else f"{float(row['distance_mean']):.2f} "
+                                 f"({round(float(row['success_mean']) * int(row['trials']))}/{row['trials']})")
+                lines.append(f"| {name} | " + " | ".join(cells) + " |")
+            lines.append("")
     return lines
 
 

@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from croprl.controllers import Controller
 from croprl.deploy.atomic import atomic_write
 from croprl.evaluate.protocol import evaluate_fields
 from croprl.evaluate.sweep import PAPER_TABLE3
@@ -66,18 +67,6 @@ def _field_label(cfg: FieldConfig) -> str:
 # ----------------------------------------------------------------------------------------------
 
 
-def _controller_and_history(value) -> tuple[object, int]:
-    """A controller, a (controller, history) pair, a controller carrying `history` (default tau = 3), or a
-    `LoadedPolicy`, which drives with sampled actions: the paper drew its trajectories from the stochastic
-    policies."""
-    if hasattr(value, "controller") and hasattr(value, "actor"):
-        return value.controller(sampled=True), value.history
-    if isinstance(value, tuple):
-        controller, history = value
-        return controller, int(history)
-    return value, int(getattr(value, "history", 3))
-
-
 def _ended_by_collision(result: dict, world: WorldConfig, length: float) -> np.ndarray:
     """Trials that neither reached the row's end nor ran out of time: they touched a plant.
 
@@ -94,7 +83,7 @@ def _draw_corridor(ax, params: np.ndarray, seeds: np.ndarray, length: float) -> 
     plants = F.plants_in_box(p, torch.as_tensor(seeds[:1]), -0.5, length + 0.5)
     x, y = plants["x"].numpy(), plants["y"].numpy()
     a, f, spacing = float(p[0, F.AMPLITUDE]), float(p[0, F.FREQUENCY]), float(p[0, F.ROW_SPACING])
-    deviation = y - a * np.sin(f * x)
+    deviation = y - F.sinusoid_centre(a, f, x)
     near = np.abs(deviation) < spacing
     ax.scatter(x[near], deviation[near], s=5, color="tab:green", zorder=1, label="plants (trial 1's field)")
     for side in (-1, 1):
@@ -104,7 +93,7 @@ def _draw_corridor(ax, params: np.ndarray, seeds: np.ndarray, length: float) -> 
 
 
 def trajectory_figure(
-    controllers: dict[str, object],
+    controllers: dict[str, Controller],
     world: WorldConfig,
     path,
     trials: int = 10,
@@ -121,9 +110,9 @@ def trajectory_figure(
     the first trial's field, to show how far the jitter reaches into the corridor. Collisions are
     marked with an x where the robot stopped.
 
-    `controllers` maps a label to a controller, a (controller, history) pair, a controller with a
-    `history` attribute (tau; default 3), or a `croprl.policy.controller.LoadedPolicy` (sampled
-    actions). Every controller meets the same fields and starts (`seed`).
+    `controllers` maps a label to a `croprl.controllers.Controller`, each driven as it reads (a policy
+    its own frames: `policy.controller(sampled=True)`, as the paper drew its trajectories from the
+    stochastic policies). Every controller meets the same fields and starts (`seed`).
     Returns {controller label: {field label: {"mean_distance" (m), "rms_lateral" (m), "success"
     (fraction)}}}, from `evaluate_fields`' summaries."""
     if not controllers:
@@ -134,11 +123,10 @@ def trajectory_figure(
     rows, cols = len(fields), len(controllers)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols + 0.6, 2.6 * rows + 0.8), squeeze=False, sharex=True)
     stats: dict[str, dict] = {}
-    for c, (label, value) in enumerate(controllers.items()):
-        controller, history = _controller_and_history(value)
+    for c, (label, controller) in enumerate(controllers.items()):
         stats[label] = {}
         for r, (name, cfg) in enumerate(fields.items()):
-            result = evaluate_fields(controller, world, {name: cfg}, trials, length, seed, history=history, record=True)
+            result = evaluate_fields(controller, world, {name: cfg}, trials, length, seed, record=True)
             result = result[name]
             summary = result["summary"]
             stats[label][name] = {
@@ -154,7 +142,7 @@ def trajectory_figure(
             for t in range(poses.shape[1]):
                 x, y = poses[:, t, 0], poses[:, t, 1]
                 keep = np.isfinite(x)
-                deviation = y[keep] - a[t] * np.sin(f[t] * x[keep])
+                deviation = y[keep] - F.sinusoid_centre(a[t], f[t], x[keep])
                 ax.plot(x[keep], deviation, lw=0.9, alpha=0.8, color=f"C{t % 10}")
                 if collided[t] and keep.any():
                     ax.plot(x[keep][-1], deviation[-1], "x", color="tab:red", ms=7, mew=2, zorder=3)
@@ -269,9 +257,8 @@ def _scans_along_centre(world: WorldConfig, cfg: FieldConfig, seed: int, xs: np.
     params = F.sample_params([cfg], torch.zeros(n, dtype=torch.int64), torch.Generator().manual_seed(seed))
     params[:] = params[0]  # one field seen from several poses
     seeds = torch.full((n,), int(seed), dtype=torch.int64)
-    a, f = params[:, F.AMPLITUDE], params[:, F.FREQUENCY]
     x = torch.as_tensor(xs, dtype=torch.float64)
-    pose = torch.stack((x, a * torch.sin(f * x), torch.atan(a * f * torch.cos(f * x))), dim=1)
+    pose = torch.stack((x, F.centre_y(params, x), torch.atan(F.centre_slope(params, x))), dim=1)
     lidar = Lidar(world.lidar)
     keys = torch.arange(n, dtype=torch.int64) + 1000 * int(seed)
     points, _ = lidar.update(params, seeds, pose, keys, row_map=world.row_map, points=True)

@@ -6,10 +6,11 @@ The env composes three parts, each usable on its own:
 - **perception** (`croprl.sim.perception`): scan, the paper's row map, the frame history, given poses;
 - **the task** (here): what an action means, reward, termination, resets and starts.
 
-One control step is a short list of named phases:
+One control step is a short list of named phases (`_step`):
 
-    apply action -> simulate -> reward -> done -> reset finished environments
-    -> sense (scan -> row map -> history) -> observe
+    apply action -> simulate -> count the step -> reward -> done -> bookkeeping (the episode log's
+    sums, the command in flight) -> episode log -> end episodes (freeze or reset) -> sense
+    (scan -> row map -> history) -> observe
 
 Finished environments are reset before the scan, so one batched scan serves every environment (a
 new episode's history is its first map, tau times), as in Isaac Lab.
@@ -19,8 +20,8 @@ it stands (`attitude`), in either physics backend.
 
 The data flow the paper describes, scan -> row map -> history -> policy -> omega, is `step` plus
 the policy. Observation groups (a TensorDict): "policy", the actor's input (the last tau row maps,
-oldest first, flattened; or the raw scans in the no-downsampling setting; then, with
-`last_command`, the last action); "privileged", a
+oldest first, flattened; or the raw scans in the no-downsampling setting; then, for an actor that
+reads it, the last action: what `EnvConfig.inputs` says, in training and evaluation alike); "privileged", a
 low-dimensional true state for an asymmetric critic (lateral offset, heading error, the corridor
 ahead, yaw rates).
 
@@ -40,10 +41,10 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from croprl.policy_io import actor_input, omega_of_action
+from croprl.policy_io import PolicyInputs, omega_of_action
 from croprl.sim import field as F
 from croprl.sim import robot as R
-from croprl.sim.perception import OBSERVATIONS, Perception
+from croprl.sim.perception import Perception
 from croprl.sim.physics import BACKENDS, make_physics
 from croprl.sim.terrain import attitude as terrain_attitude
 from croprl.sim.threads import torch_threads
@@ -59,21 +60,14 @@ PRIVILEGED_MIRROR = (-1.0,) * 9 + (1.0,)
 ROBOT_STREAM = 0x726F626F74  # seeds the per-environment robot draws apart from the fields'
 
 
-def row_slope(params: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
-    """(N,) dy/dx of each field's rows (every row is its centre line A sin(f x), shifted) at x."""
-    amplitude, frequency = params[:, F.AMPLITUDE], params[:, F.FREQUENCY]
-    return amplitude * frequency * torch.cos(frequency * x)
-
-
 @dataclass
 class EnvConfig:
     num_envs: int = 256
     world: WorldConfig = field(default_factory=make_world)
     fields: tuple[FieldConfig, ...] | None = None  # env e uses fields[e % len]; None: (world.field,)
-    history: int = 3  # tau, row maps in the observation
-    # the actor also reads its last action (policy_io.actor_input): the command in flight behind the lag
-    last_command: bool = False
-    observation: str = "row_map"  # "row_map", or "points": raw scans (the paper's no-downsampling setting)
+    # what the actor reads (tau frames, row maps or raw scans, its last action) and the row map it reads,
+    # drawn whatever `world`'s is: a policy's preprocessing is its own. None: tau = 3 maps of world.row_map
+    inputs: PolicyInputs | None = None
     raw_scale: float = 10.0  # m, raw points are divided by this and clipped to [-1, 1]; misses sit at this range
     mode: str = "train"  # "train" or "eval" (the world's `episode` says how each starts and ends)
     expose_points: bool | None = None  # put raw scans in extras each step (default: on in eval mode)
@@ -87,12 +81,8 @@ class EnvConfig:
     def __post_init__(self):
         if int(self.num_envs) != self.num_envs or self.num_envs < 1:
             raise ValueError(f"EnvConfig.num_envs must be a whole number >= 1, got {self.num_envs!r}")
-        if int(self.history) != self.history or self.history < 1:
-            raise ValueError(f"EnvConfig.history (tau) must be a whole number >= 1, got {self.history!r}")
-        if not isinstance(self.last_command, bool):
-            raise ValueError(f"EnvConfig.last_command must be True or False, got {self.last_command!r}")
-        if self.observation not in OBSERVATIONS:
-            raise ValueError(f"EnvConfig.observation must be one of {OBSERVATIONS}, got {self.observation!r}")
+        if self.inputs is not None and not isinstance(self.inputs, PolicyInputs):
+            raise ValueError(f"EnvConfig.inputs must be a policy_io.PolicyInputs or None, got {self.inputs!r}")
         if self.mode not in MODES:
             raise ValueError(f"EnvConfig.mode must be one of {MODES}, got {self.mode!r}")
         if not (isinstance(self.raw_scale, int | float) and math.isfinite(self.raw_scale) and self.raw_scale > 0):
@@ -119,7 +109,9 @@ class CropRowEnv(VecEnv):
     def __init__(self, cfg: EnvConfig | None = None, **overrides):
         cfg = replace(cfg, **overrides) if cfg is not None else EnvConfig(**overrides)
         self.cfg = cfg
-        self.world: WorldConfig = cfg.world
+        self.inputs: PolicyInputs = cfg.inputs or PolicyInputs(cfg.world.row_map)
+        same_map = self.inputs.row_map == cfg.world.row_map
+        self.world: WorldConfig = cfg.world if same_map else replace(cfg.world, row_map=self.inputs.row_map)
         self.robot_cfg = cfg.world.robot
         self.num_envs = cfg.num_envs
         self.device = torch.device(cfg.device)
@@ -128,8 +120,8 @@ class CropRowEnv(VecEnv):
         n, dev = self.num_envs, self.device
         self.physics = make_physics(cfg.physics, n, self.world, self.fields, dev, **(cfg.physics_options or {}))
         self.perception = Perception(
-            self.world, n, cfg.observation, cfg.history, cfg.raw_scale, cfg.expose_points, cfg.seed, dev,
-            cfg.lidar_backend,
+            self.world, n, self.inputs.observation, self.inputs.history, cfg.raw_scale, cfg.expose_points, cfg.seed,
+            dev, cfg.lidar_backend,
         )
         self.lidar = self.perception.lidar
         self._generator = torch.Generator().manual_seed(cfg.seed)
@@ -174,7 +166,7 @@ class CropRowEnv(VecEnv):
     @property
     def last_action(self) -> torch.Tensor | None:
         """(N,) the last commanded yaw rate as a fraction of omega_max, if the actor reads it; else None."""
-        return self.omega_prev / self.robots[:, OMEGA_MAX] if self.cfg.last_command else None
+        return self.omega_prev / self.robots[:, OMEGA_MAX] if self.inputs.last_command else None
 
     @property
     def path_length(self) -> torch.Tensor:
@@ -202,6 +194,15 @@ class CropRowEnv(VecEnv):
     def last_points(self) -> torch.Tensor | None:
         """(N, P, 3) the newest raw scans (when the env keeps them), NaN = no return."""
         return self.perception.last_points
+
+    @property
+    def step_dt(self) -> float:
+        """s, one control step: rsl-rl's RND scales its intrinsic reward by `env.unwrapped.step_dt`."""
+        return self.dt
+
+    @property
+    def unwrapped(self) -> CropRowEnv:
+        return self  # no wrapper: Isaac Lab's convention, which rsl-rl reads
 
     def close(self) -> None:
         """Release what the physics backend holds (MuJoCo's worker threads)."""
@@ -267,36 +268,20 @@ class CropRowEnv(VecEnv):
     @torch.inference_mode()
     def _step(self, actions: torch.Tensor):
         actions, omega_cmd = self._apply_action(actions)
-        active = ~self.finished if self._freezes else None
+        active = self._running()
         position_before = self.pose[:, :2].clone()
         collided = self._simulate(omega_cmd, active)
-        reward = self._reward(position_before, actions, omega_cmd, collided, active)
+        self._count_step(active)
+        smoothness = self._smoothness(omega_cmd)
+        reward = self._reward(position_before, actions, smoothness, collided, active)
         terminated, truncated = self._done(collided)
-        if active is not None:
-            reward = torch.where(active, reward, torch.zeros_like(reward))
-        self.omega_prev = torch.where(active, omega_cmd, self.omega_prev) if active is not None else omega_cmd
         dones = terminated | truncated
+        self._bookkeep(omega_cmd, smoothness, active)
         self.extras = {"time_outs": truncated.clone(), "log": self._episode_log(dones, terminated)}
-        new_episodes = None
-        if self._freezes:
-            self.finished |= dones
-        if self.cfg.mode == "eval":
-            self.extras.update(
-                pose=self.pose.clone(),
-                finished=self.finished.clone(),
-                success=self.success.clone(),
-                collided=self.collided.clone(),
-            )
-        elif dones.any() and not self._freezes:
-            new_episodes = dones.nonzero().squeeze(1)
-            self._reset(new_episodes, new_field=True)
-        # one scan of every environment, the first scans of new episodes included
-        attitude = self.attitude()
-        self.perception.sense(self.params, self.seeds, self.pose, active, restart=new_episodes, attitude=attitude)
-        points = self.last_points
-        if points is not None and self.cfg.expose_points:
-            self.extras["points"] = points
-            self.extras["ring"] = self.lidar.ring
+        new_episodes = self._end_episodes(dones)
+        self.extras.update(self._eval_extras())
+        self._sense(active, new_episodes)
+        self.extras.update(self._scan_extras())
         return self._observations(), reward.float(), dones, self.extras
 
     # ------------------------------------------------------------------------------------------
@@ -320,25 +305,37 @@ class CropRowEnv(VecEnv):
         actions = actions.reshape(self.num_envs).to(self.device, torch.float64)
         return omega_of_action(actions, self.robots[:, OMEGA_MAX])
 
+    def _running(self) -> torch.Tensor | None:
+        """(N,) bool, the environments that take this step (finished frozen ones sit out); None: all."""
+        return ~self.finished if self._freezes else None
+
     def _simulate(self, omega_cmd: torch.Tensor, active: torch.Tensor | None) -> torch.Tensor:
         """The physics backend drives every running robot one control period."""
         collided = self.physics.step(self.params, self.seeds, omega_cmd, active)
         self.collided |= collided
         return collided
-    def _reward(self, position_before, actions, omega_cmd, collided, active) -> torch.Tensor:
+
+    def _count_step(self, active: torch.Tensor | None) -> None:
+        """Each running episode is one step longer: `_done`'s time-out and the episode log read it."""
+        self.episode_length_buf += self._live(active).long()
+
+    def _smoothness(self, omega_cmd: torch.Tensor) -> torch.Tensor:
+        """(N,) in [0, 1], SPEC.md's smoothness term: 1 for the last command again, 0 a sigma away."""
+        sigma = self.world.reward.smoothness_sigma
+        return (1.0 - (omega_cmd - self.omega_prev) ** 2 / sigma).clamp(0.0, 1.0)
+
+    def _reward(self, position_before, actions, smoothness, collided, active) -> torch.Tensor:
+        """(N,) progress times smoothness, less the collision, centring and action-bound penalties."""
         cfg = self.world.reward
         r_task = cfg.task_weight * self._progress(position_before)
-        r_pen = (1.0 - (omega_cmd - self.omega_prev) ** 2 / cfg.smoothness_sigma).clamp(0.0, 1.0)
-        live = torch.ones_like(collided) if active is None else active
-        self._abs_omega_sum += torch.where(live, omega_cmd.abs(), 0.0)
-        self._smooth_sum += torch.where(live, r_pen, 0.0)
-        self.episode_length_buf += live.long()
-        reward = r_task * r_pen - cfg.collision_penalty * collided.double()
+        reward = r_task * smoothness - cfg.collision_penalty * collided.double()
         if cfg.centre_weight > 0:
             offset = self._lateral_offset() / (self.params[:, F.ROW_SPACING] / 2)
             reward = reward - cfg.centre_weight * offset**2
         if cfg.action_bound_weight > 0:
             reward = reward - cfg.action_bound_weight * (actions.abs() - 1.0).clamp_min(0.0) ** 2
+        if active is not None:
+            reward = torch.where(active, reward, torch.zeros_like(reward))
         return reward
 
     def _progress(self, position_before: torch.Tensor) -> torch.Tensor:
@@ -347,15 +344,15 @@ class CropRowEnv(VecEnv):
         step = self.pose[:, :2] - position_before
         if self.world.reward.progress == "x":
             return step[:, 0]
-        slope = row_slope(self.params, position_before[:, 0] + step[:, 0] / 2)
+        slope = F.centre_slope(self.params, position_before[:, 0] + step[:, 0] / 2)
         return (step[:, 0] + slope * step[:, 1]) / torch.sqrt(1.0 + slope**2)
 
     def _lateral_offset(self) -> torch.Tensor:
-        """(N,) m, each robot's y from its field's centre line A sin(f x), at its x."""
-        x, y = self.pose[:, 0], self.pose[:, 1]
-        return y - self.params[:, F.AMPLITUDE] * torch.sin(self.params[:, F.FREQUENCY] * x)
+        """(N,) m, each robot's y from its field's centre line, at its x."""
+        return F.lateral_offset(self.params, self.pose[:, 0], self.pose[:, 1])
 
     def _done(self, collided: torch.Tensor):
+        """(terminated, truncated) (N,) bool: a collision, the row's end, or the time cap."""
         reached_end = self.pose[:, 0] >= self.params[:, F.ROW_LENGTH]
         timed_out = self.episode_length_buf >= self.time_cap
         if self.cfg.mode == "eval":
@@ -366,7 +363,55 @@ class CropRowEnv(VecEnv):
             timed_out = timed_out | reached_end  # the row ran out: not a failure
         return terminated, timed_out & ~terminated
 
+    def _bookkeep(self, omega_cmd: torch.Tensor, smoothness: torch.Tensor, active: torch.Tensor | None) -> None:
+        """The episode log's running sums, and the command in flight that the next step's smoothness reads."""
+        live = self._live(active)
+        self._abs_omega_sum += torch.where(live, omega_cmd.abs(), 0.0)
+        self._smooth_sum += torch.where(live, smoothness, 0.0)
+        self.omega_prev = torch.where(active, omega_cmd, self.omega_prev) if active is not None else omega_cmd
+
+    def _live(self, active: torch.Tensor | None) -> torch.Tensor:
+        """(N,) bool, `active`, or every environment where it is None."""
+        return torch.ones(self.num_envs, dtype=torch.bool, device=self.device) if active is None else active
+
+    def _end_episodes(self, dones: torch.Tensor) -> torch.Tensor | None:
+        """Frozen environments that are done stay finished; the others start new episodes (new fields)
+        now, before the scan, so it is already their first. Returns the restarted ids, or None."""
+        if self._freezes:
+            self.finished |= dones
+            return None
+        if not dones.any():
+            return None
+        new_episodes = dones.nonzero().squeeze(1)
+        self._reset(new_episodes, new_field=True)
+        return new_episodes
+
+    def _eval_extras(self) -> dict:
+        """Evaluation mode's extras: each robot's pose and how its trial stands (else nothing)."""
+        if self.cfg.mode != "eval":
+            return {}
+        return {
+            "pose": self.pose.clone(),
+            "finished": self.finished.clone(),
+            "success": self.success.clone(),
+            "collided": self.collided.clone(),
+        }
+
+    def _sense(self, active: torch.Tensor | None, new_episodes: torch.Tensor | None) -> None:
+        """One batched scan of every environment, the first scans of new episodes included."""
+        self.perception.sense(
+            self.params, self.seeds, self.pose, active, restart=new_episodes, attitude=self.attitude()
+        )
+
+    def _scan_extras(self) -> dict:
+        """The newest raw scans and their rings, when the env exposes them."""
+        points = self.last_points
+        if points is None or not self.cfg.expose_points:
+            return {}
+        return {"points": points, "ring": self.lidar.ring}
+
     def _episode_log(self, dones: torch.Tensor, terminated: torch.Tensor) -> dict:
+        """Means over the episodes that ended this step, for rsl-rl's Episode/ tags (empty if none)."""
         if self._freezes:
             dones = dones & ~self.finished
         if not dones.any():
@@ -383,7 +428,7 @@ class CropRowEnv(VecEnv):
 
     def _observations(self) -> TensorDict:
         return TensorDict(
-            {"policy": actor_input(self.history, self.last_action), "privileged": self._privileged()},
+            {"policy": self.inputs.actor_input(self.history, self.last_action), "privileged": self._privileged()},
             batch_size=[self.num_envs],
             device=self.device,
         )
@@ -391,10 +436,9 @@ class CropRowEnv(VecEnv):
     def _privileged(self) -> torch.Tensor:
         """Low-dimensional true state for a critic: where the corridor is, relative to the robot."""
         x, y, yaw = self.pose.unbind(-1)
-        a, f = self.params[:, F.AMPLITUDE], self.params[:, F.FREQUENCY]
-        tangent = torch.atan(row_slope(self.params, x))
+        tangent = torch.atan(F.centre_slope(self.params, x))
         ahead = torch.tensor([0.5, 1.0, 1.5, 2.0, 3.0], dtype=torch.float64, device=self.device)
-        centre_ahead = a[:, None] * torch.sin(f[:, None] * (x[:, None] + ahead)) - y[:, None]
+        centre_ahead = F.centre_y(self.params, x[:, None] + ahead) - y[:, None]
         features = [
             self._lateral_offset()[:, None],
             torch.sin(yaw - tangent)[:, None],
@@ -459,9 +503,9 @@ class CropRowEnv(VecEnv):
             hi = (length - travel - episode.start_margin).clamp_min(lo)
             x = lo + u[:, 0] * (hi - lo)
             lateral, heading_deg = episode.train_lateral, episode.train_heading_deg
-        a, f = self.params[ids, F.AMPLITUDE], self.params[ids, F.FREQUENCY]
-        y = a * torch.sin(f * x) + (2 * u[:, 1] - 1) * lateral
-        yaw = torch.atan(row_slope(self.params[ids], x)) + (2 * u[:, 2] - 1) * math.radians(heading_deg)
+        fields = self.params[ids]
+        y = F.centre_y(fields, x) + (2 * u[:, 1] - 1) * lateral
+        yaw = torch.atan(F.centre_slope(fields, x)) + (2 * u[:, 2] - 1) * math.radians(heading_deg)
         return torch.stack((x, y, yaw), dim=1)
 
     def _touching(self, ids: torch.Tensor, poses: torch.Tensor) -> torch.Tensor:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import torch
 
 from croprl._jit import njit
@@ -84,6 +85,65 @@ def sample_seeds(cfgs: list[FieldConfig], env_ids: torch.Tensor, generator: torc
 
 
 # ----------------------------------------------------------------------------------------------
+# The row's shape: the corridor's centre line c(x), its slope, and a robot's offset from it
+# ----------------------------------------------------------------------------------------------
+# Every row is a copy of c(x) (module docstring), and this is its one definition: everything that
+# needs the centre line, its tangent or an offset from it calls these (the compiled kernels call
+# `centre_line` below, the same expression). A field that is not one sinusoid (the whole-field
+# issue) adds its shape here: a params column naming it, and centre_y / centre_slope and
+# `centre_line` choosing by it. Each function keeps today's operation order, so results stay
+# bit-identical, and computes in the library its input comes from (PyTorch, NumPy or math).
+
+
+def _library(phase):
+    """torch for tensors, NumPy for arrays and NumPy scalars, math for plain numbers."""
+    if isinstance(phase, torch.Tensor):
+        return torch
+    return np if isinstance(phase, np.ndarray | np.generic) else math
+
+
+def sinusoid_centre(amplitude, frequency, x):
+    """m, c(x) = A sin(f x) of a field given by its numbers (a FieldConfig's, one params row's)."""
+    phase = frequency * x
+    return amplitude * _library(phase).sin(phase)
+
+
+def sinusoid_slope(amplitude, frequency, x):
+    """dc/dx of `sinusoid_centre` at x: tan of the row's heading there."""
+    phase = frequency * x
+    return amplitude * frequency * _library(phase).cos(phase)
+
+
+def sinusoid_curvature(amplitude, frequency, x):
+    """1/m, signed curvature of `sinusoid_centre` at x (> 0: the row turns left)."""
+    phase = frequency * x
+    slope = sinusoid_slope(amplitude, frequency, x)
+    return -amplitude * frequency**2 * _library(phase).sin(phase) / (1 + slope**2) ** 1.5
+
+
+def _per_field(params, column: int, x):
+    """Column `column` of params (N, NUM_PARAMS), shaped to broadcast against x (N, ...): field n's
+    value for every x[n, ...]."""
+    value = params[:, column]
+    return value.reshape(value.shape + (1,) * (np.ndim(x) - 1))
+
+
+def centre_y(params, x):
+    """(N, ...) m, each field's centre line c(x) at x (N, ...); tensors or NumPy arrays."""
+    return sinusoid_centre(_per_field(params, AMPLITUDE, x), _per_field(params, FREQUENCY, x), x)
+
+
+def centre_slope(params, x):
+    """(N, ...) dc/dx of each field's rows (every row is its centre line, shifted) at x (N, ...)."""
+    return sinusoid_slope(_per_field(params, AMPLITUDE, x), _per_field(params, FREQUENCY, x), x)
+
+
+def lateral_offset(params, x, y):
+    """(N, ...) m, how far left of its field's centre line a point (x, y) lies, in world y."""
+    return y - centre_y(params, x)
+
+
+# ----------------------------------------------------------------------------------------------
 # One plant, as a scalar function for compiled kernels
 # ----------------------------------------------------------------------------------------------
 
@@ -100,6 +160,7 @@ def plant_key(fkey, row, index):
 
 @njit
 def centre_line(amplitude, frequency, x):
+    """`sinusoid_centre` for compiled kernels (one number): keep the two the same expression."""
     return amplitude * math.sin(frequency * x)
 
 
@@ -170,7 +231,7 @@ def torch_plants(params: torch.Tensor, seeds: torch.Tensor, rows: torch.Tensor, 
     x = x_nominal + (2.0 * torch_uniform(key, _S_JX) - 1.0) * p[:, JITTER]
     y = (
         (rows_b.double() + 0.5) * p[:, ROW_SPACING]
-        + p[:, AMPLITUDE] * torch.sin(p[:, FREQUENCY] * x)
+        + centre_y(params, x)
         + (2.0 * torch_uniform(key, _S_JY) - 1.0) * p[:, JITTER]
     )
     radius = p[:, RADIUS_MIN] + torch_uniform(key, _S_RADIUS) * (p[:, RADIUS_MAX] - p[:, RADIUS_MIN])

@@ -9,9 +9,21 @@ The contract it keeps: `reset(seed=s)` replays the same observations and rewards
 instance; nothing returned shares memory with the simulator or with an earlier return; episode
 statistics sit under `croprl_episode`, so Gymnasium's `RecordEpisodeStatistics` can write `episode`;
 `reset(options={"reset_mask": m})` resets only the environments in m; a closed env raises.
+
+Importing this module registers it as "croprl/CropRow-v0" for Gymnasium's vector API:
+
+    envs = gym.make_vec("croprl/CropRow-v0", num_envs=64, world="robust", preset="cpu")
+    envs = gym.make_vec("croprl.sim.gym_env:croprl/CropRow-v0", num_envs=64)  # imports this module first
+
+(`make_vector_env`: a world by name, file or WorldConfig; a preset's env settings; any EnvConfig
+value.) With `render_mode="rgb_array"`, `render()` returns one RGB top view per environment as
+`croprl play` draws it (`croprl.sim.top_view`), so Gymnasium's `RecordVideo` records it.
 """
 
 from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -20,9 +32,13 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from croprl.config_spec import SEED, check_value
+from croprl.policy_io import PolicyInputs
 from croprl.sim.env import CropRowEnv, EnvConfig
+from croprl.world import WorldConfig, load_world
 
 EPISODE_KEY = "croprl_episode"  # not "episode": that one is RecordEpisodeStatistics'
+ENV_ID = "croprl/CropRow-v0"
+RENDER_MODES = ("rgb_array",)
 
 
 def training_env(num_envs: int, **env_kwargs) -> CropRowEnv:
@@ -37,8 +53,8 @@ def training_env(num_envs: int, **env_kwargs) -> CropRowEnv:
 def single_spaces(env: CropRowEnv) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     """(observation, action) space of one environment of `env`."""
     size = env.get_observations()["policy"].shape[1]
-    low = np.full(size, 0.0 if env.cfg.observation == "row_map" else -1.0, dtype=np.float32)
-    if env.cfg.last_command:
+    low = np.full(size, 0.0 if env.inputs.observation == "row_map" else -1.0, dtype=np.float32)
+    if env.inputs.last_command:
         low[-1] = -1.0  # the last action, clipped to [-1, 1]
     return gym.spaces.Box(low, 1.0, (size,), np.float32), gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
 
@@ -77,10 +93,20 @@ def reset_mask_of(options: dict | None, num_envs: int) -> np.ndarray | None:
 
 
 class CropRowVectorEnv(gym.vector.VectorEnv):
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": list(RENDER_MODES), "render_fps": 10}
 
-    def __init__(self, num_envs: int = 8, **env_kwargs):
+    def __init__(self, num_envs: int = 8, render_mode: str | None = None, **env_kwargs):
+        if render_mode not in (None, *RENDER_MODES):
+            raise ValueError(f"render_mode must be None or one of {', '.join(RENDER_MODES)}, got {render_mode!r}")
+        if render_mode is not None:
+            env_kwargs.setdefault("expose_points", True)  # the top view draws each scan's hits
         self.env = training_env(num_envs, **env_kwargs)
+        if render_mode is not None and self.env.last_points is None:
+            raise ValueError("render_mode='rgb_array' draws the LiDAR's hits: leave expose_points on")
+        self.render_mode = render_mode
+        # one frame a control step plays in real time (10 Hz for every built-in robot)
+        self.metadata = {**type(self).metadata, "render_fps": round(1.0 / self.env.dt)}
+        self._top_view = None
         self.num_envs = num_envs
         self.single_observation_space, self.single_action_space = single_spaces(self.env)
         self.observation_space = batch_space(self.single_observation_space, num_envs)
@@ -135,9 +161,73 @@ class CropRowVectorEnv(gym.vector.VectorEnv):
         self._needs_reset = done
         return obs, reward, terminated & live, truncated & live, infos
 
+    def render(self) -> TopViews | None:
+        """One (H, W, 3) uint8 top view per environment, of the state now (Gymnasium's vector envs
+        render a frame each); `render()[0]` is env 0's. Each is drawn when first read, so
+        RecordVideo(record_first_only=True) draws one a step whatever num_envs is."""
+        self._check_open()
+        if self.render_mode is None:
+            gym.logger.warn(f'render() without a render_mode: make the env with render_mode="{RENDER_MODES[0]}"')
+            return None
+        if self._top_view is None:
+            from croprl.sim.top_view import TopViewFrames
+
+            robot = self.env.world.robot.nominal()
+            self._top_view = TopViewFrames(robot.length, robot.width, self.env.world.lidar)
+        return TopViews(self._top_view, self.env)
+
     def _check_open(self):
         if self.closed:
             raise gym.error.ClosedEnvironmentError("CropRowVectorEnv is closed")
 
     def close_extras(self, **kwargs):
         self.env.close()
+
+
+class TopViews(Sequence):
+    """`render()`'s frames: the state of every environment at the call (copied: the env moves on),
+    each environment's top view drawn when first read."""
+
+    def __init__(self, frames, env: CropRowEnv):
+        self._frames = frames
+        self._state = tuple(t.detach().cpu().clone() for t in (env.pose, env.params, env.seeds, env.last_points))
+        self._drawn: dict[int, np.ndarray] = {}
+
+    def __len__(self) -> int:
+        return len(self._state[0])
+
+    def __getitem__(self, e):
+        if isinstance(e, slice):
+            return [self[i] for i in range(*e.indices(len(self)))]
+        if not -len(self) <= e < len(self):
+            raise IndexError(f"environment {e} of {len(self)}")
+        e %= len(self)
+        if e not in self._drawn:
+            pose, params, seeds, points = self._state
+            self._drawn[e] = self._frames.frame(pose[e], params[e : e + 1], seeds[e : e + 1], points[e], f"env {e}")
+        return self._drawn[e]
+
+
+def make_vector_env(
+    num_envs: int = 1,
+    world: str | Path | WorldConfig | None = None,
+    render_mode: str | None = None,
+    **settings,
+) -> CropRowVectorEnv:
+    """`num_envs` environments of `world` (a built-in name, a world file or a WorldConfig; default
+    `default`) reading `PolicyInputs`' defaults (3 row maps of the world's row map), or the `history`,
+    `observation` and `last_command` given; `settings` may set any other EnvConfig value (fields, seed,
+    device, ...). `gym.make_vec("croprl/CropRow-v0", ...)` reaches it through `croprl.learn.gym_entry`,
+    which adds a preset's settings."""
+    inputs = {key: settings.pop(key) for key in ("history", "observation", "last_command") if key in settings}
+    world = world if isinstance(world, WorldConfig) else load_world(world or "default")
+    if inputs and "inputs" in settings:
+        raise ValueError(f"give inputs or {', '.join(inputs)}, not both")
+    if "inputs" not in settings:
+        settings["inputs"] = PolicyInputs(world.row_map, **inputs)
+    return CropRowVectorEnv(num_envs=num_envs, render_mode=render_mode, world=world, **settings)
+
+
+if ENV_ID not in gym.registry:  # a reload registers nothing twice
+    # named, not imported: a preset is training's (croprl.learn), a layer above the env
+    gym.register(ENV_ID, vector_entry_point="croprl.learn.gym_entry:make_vec")

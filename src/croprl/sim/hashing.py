@@ -40,12 +40,14 @@ def uniform(key, stream):
 
 
 def torch_lowbias32(x):
+    # in place on the one new tensor `x & MASK32` makes: the plant tables hash ~20 times a step
     x = x & MASK32
-    x = x ^ (x >> 16)
-    x = (x * 0x7FEB352D) & MASK32
-    x = x ^ (x >> 15)
-    x = (x * 0x846CA68B) & MASK32
-    return x ^ (x >> 16)
+    x ^= x >> 16
+    x.mul_(0x7FEB352D).bitwise_and_(MASK32)
+    x ^= x >> 15
+    x.mul_(0x846CA68B).bitwise_and_(MASK32)
+    x ^= x >> 16
+    return x
 
 
 def torch_combine(key, value):

@@ -18,14 +18,13 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from croprl.policy_io import FrameHistory
+from croprl.policy_io import OBSERVATIONS, FrameHistory
 from croprl.sim.hashing import torch_combine, torch_lowbias32
 from croprl.sim.lidar import Lidar, ray_directions
 from croprl.sim.lidar.pattern import tilt_matrices
+from croprl.sim.memory import keep_freed_memory
 from croprl.world import WorldConfig
 from croprl.world.lidar import MOUNT_PITCH_DEG, MOUNT_ROLL_DEG, sensor_params
-
-OBSERVATIONS = ("row_map", "points")
 
 
 class Perception:
@@ -46,6 +45,7 @@ class Perception:
         self.world, self.num_envs, self.observation, self.tau = world, num_envs, observation, history
         self.raw_scale, self.expose_points, self.lidar_backend = raw_scale, expose_points, lidar_backend
         self.device = torch.device(device)
+        keep_freed_memory()  # each step's history and row maps reuse the last step's memory (croprl.sim.memory)
         self.lidar = Lidar(world.lidar, self.device)
         if observation == "row_map":
             self.frame_shape = world.row_map.shape

@@ -57,7 +57,8 @@ def integrate(pose: torch.Tensor, omega_lagged: torch.Tensor, omega_cmd: torch.T
 def nearby_plants(params: torch.Tensor, seeds: torch.Tensor, pose: torch.Tensor, reach: float, max_leaves: int):
     """Plants (and, if max_leaves > 0, leaves) whose geometry may come within `reach` m of each robot.
 
-    Returns dicts from `field.torch_plants` / `field.torch_leaves`, shape (N, 4 rows, K)."""
+    Returns dicts from `field.torch_plants` / `field.torch_leaves`, shape (N, R rows, K): of the 4 rows
+    around each robot, the R (the most any robot of the batch needs) that can come that near."""
     x, y = pose[:, 0], pose[:, 1]
     spacing = params[:, F.PLANT_SPACING]
     row_spacing = params[:, F.ROW_SPACING]
@@ -67,15 +68,35 @@ def nearby_plants(params: torch.Tensor, seeds: torch.Tensor, pose: torch.Tensor,
     count = int(torch.ceil((2 * span / spacing).max()).item()) + 2
     i_lo = torch.floor((x - span) / spacing).long()
     index = i_lo[:, None, None] + torch.arange(count, device=pose.device)
-    lateral = y - params[:, F.AMPLITUDE] * torch.sin(params[:, F.FREQUENCY] * x)
+    lateral = F.lateral_offset(params, x, y)
     j_low = torch.floor(lateral / row_spacing - 0.5).long()
-    rows = j_low[:, None] + torch.arange(-1, 3, device=pose.device)
+    rows, near = _rows_in_reach(j_low[:, None] + torch.arange(-1, 3, device=pose.device), lateral, params, span)
     index = index.expand(-1, rows.shape[1], -1)
     plants = F.torch_plants(params, seeds, rows, index)
     n_rows = params[:, F.ROWS_PER_SIDE].long()[:, None]
-    plants["present"] &= ((rows >= -n_rows) & (rows < n_rows))[..., None]
+    plants["present"] &= (near & (rows >= -n_rows) & (rows < n_rows))[..., None]
     leaves = F.torch_leaves(params, plants, max_leaves) if max_leaves > 0 else None
     return plants, leaves
+
+
+def _rows_in_reach(rows: torch.Tensor, lateral: torch.Tensor, params: torch.Tensor, span: torch.Tensor):
+    """(rows (N, R), near (N, R) bool): of `rows` (N, 4), those whose plants can come within `span`
+    (N,) m of a robot `lateral` (N,) m off its centre line, first; R the most any robot has. A plant
+    of row j stands (j + 0.5) row_spacing + c(x_p) + jitter from the line, and within span along the
+    row c(x_p) moves at most |A| f span from c(x): a row farther than span (1 + |A| f) from the robot
+    (plus a float margin) has none within reach, and leaving it out changes no contact. In a corridor
+    that leaves the 2 rows beside the robot of the 4, halving the plants each contact test reads."""
+    bend = params[:, F.AMPLITUDE].abs() * params[:, F.FREQUENCY].abs()
+    offset = ((rows + 0.5) * params[:, F.ROW_SPACING, None] - lateral[:, None]).abs()
+    near = offset <= (span * (1.0 + bend) + 1e-6)[:, None]
+    keep = max(int(near.sum(dim=1).max()), 1)
+    if keep == rows.shape[1]:
+        return rows, near
+    # the near rows are consecutive (the offset falls, then rises, along j): `keep` of them from the
+    # first, moved back to stay among the 4 (the window then still holds them all)
+    first = near.to(torch.uint8).argmax(dim=1).clamp(max=rows.shape[1] - keep)
+    window = first[:, None] + torch.arange(keep, device=rows.device)
+    return rows.gather(1, window), near.gather(1, window)
 
 
 def _to_robot_frame(pose: torch.Tensor, x: torch.Tensor, y: torch.Tensor):

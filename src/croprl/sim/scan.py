@@ -3,6 +3,12 @@
 A user's debugging tool, and the contract independent checks of the simulator rely on: the .npz
 holds the points, their rings, the row map, every plant and leaf any ray of the scan could hit, the
 pose and the sensor height.
+
+By default the scan is what the robot's sensor sends: every channel of the world's LiDAR, a whole
+revolution (`rings="all"`), so that written as a .pcd (`write_pcd`) `croprl replay` drives on it; the
+robot's ground check reads the downward rings, which the row map's band alone lacks. `rings="band"`
+casts the row map's channels only. Either way the row map is computed from the band, as the policy
+sees it: the band's points of a whole revolution are the band cast's own.
 """
 
 from __future__ import annotations
@@ -20,6 +26,20 @@ from croprl.sim import field as F
 from croprl.sim.lidar import Lidar
 from croprl.world import make_world
 
+RINGS = ("all", "band")  # every channel of the sensor (what a robot sends), or the row map's only
+PCD_FIELDS = ("x", "y", "z", "intensity", "ring")  # the ROS Velodyne driver's, ring 0 the lowest beam
+PCD_TYPES = (np.float32, np.float32, np.float32, np.float32, np.uint16)
+
+
+def check_rings(rings: str) -> str:
+    """`rings` if it is one of RINGS: checked before anything is cast or created."""
+    if rings not in RINGS:
+        raise ValueError(
+            f"--rings {rings!r}: choose all (every channel of the world's LiDAR, a whole revolution, "
+            "as a robot's sensor sends it) or band (the row map's channels only)"
+        )
+    return rings
+
 
 def take_scan(
     world_name: str = "default",
@@ -28,9 +48,12 @@ def take_scan(
     y: float = 0.0,
     yaw: float = 0.0,
     seed: int = 0,
+    rings: str = "all",
     **field_params,
 ) -> dict:
-    """Scan the field (parameters at SPEC.md's defaults unless given) from a world-frame robot pose."""
+    """Scan the field (parameters at SPEC.md's defaults unless given) from a world-frame robot pose;
+    `rings`: "all" (every channel, a whole revolution) or "band" (the row map's channels)."""
+    check_rings(rings)
     check_value("scan: seed", seed, SEED)
     world = make_world(world_name, seed=seed, **field_params)
     lidar_cfg = world.lidar.nominal()  # one scan: one sensor
@@ -49,6 +72,9 @@ def take_scan(
     lidar = Lidar(lidar_cfg)
     pose = torch.tensor([[x, y, yaw]], dtype=torch.float64)
     points, maps = lidar.update(params, seeds, pose, torch.tensor([seed]), row_map=world.row_map, points=True)
+    points, ring = points[0].numpy(), lidar.ring.numpy().astype(np.uint16)
+    if rings == "all":
+        points, ring = _whole_revolution(lidar_cfg, params, seeds, pose, seed, points)
     # every plant and leaf within range of the sensor
     reach = lidar_cfg.max_range + F.max_plant_extent([world.field])
     sx = x + math.cos(yaw) * lidar_cfg.mount_x - math.sin(yaw) * lidar_cfg.mount_y
@@ -61,8 +87,10 @@ def take_scan(
         d = torch.hypot(corners[..., 0] - sx, corners[..., 1] - sy).min(dim=1).values
         corners = corners[d <= lidar_cfg.max_range]
     return {
-        "points": points[0].numpy(),
-        "ring": lidar.ring.numpy().astype(np.uint16),
+        "points": points,
+        "ring": ring,
+        "rings": np.unique(ring),  # the rings the scan holds
+        "row_map_rings": np.array(lidar_cfg.rings, dtype=np.uint16),  # the rings the row map is computed from
         "row_map": maps[0].numpy(),
         "plants": plants.numpy(),
         "leaves": corners.numpy().reshape(-1, 4, 3),
@@ -79,6 +107,48 @@ def take_scan(
             ]
         ),
     }
+
+
+def _whole_revolution(band_cfg, params, seeds, pose, seed: int, band_points: np.ndarray):
+    """(points (columns * channels, 3), ring) of every channel, the band's points replaced by the band
+    cast's: a ray's noise is keyed by its index in the cast, so the full cast's own band points would
+    differ in their noise from those the row map was computed from (as `sim2robot.parity` does)."""
+    channels = len(band_cfg.elevations_deg)
+    full = Lidar(replace(band_cfg, rings=tuple(range(channels))))
+    points, _ = full.update(params, seeds, pose, torch.tensor([seed]), points=True)
+    points = points[0].numpy().reshape(band_cfg.columns, channels, 3).copy()
+    points[:, list(band_cfg.rings)] = band_points.reshape(band_cfg.columns, len(band_cfg.rings), 3)
+    return points.reshape(-1, 3), full.ring.numpy().astype(np.uint16)
+
+
+def write_pcd(scan: dict, path: str | Path) -> Path:
+    """The scan as the ROS Velodyne driver's cloud in a .pcd: returns only, in the sensor frame, float32
+    x y z and intensity, uint16 ring; what `croprl replay` and `read_scans` read. A comment line names
+    the world, pose and rings (PCL and pypcd4 skip it)."""
+    import pypcd4
+
+    xyz, ring = scan["points"], scan["ring"]
+    keep = np.isfinite(xyz).all(axis=1)  # the driver publishes returns only
+    xyz, ring = xyz[keep], ring[keep]
+    intensity = np.minimum(np.linalg.norm(xyz, axis=1) * 10, 255)  # as `recordings.write_bag` gives it
+    columns = [xyz[:, 0], xyz[:, 1], xyz[:, 2], intensity.astype(np.float32), ring]
+    cloud = pypcd4.PointCloud.from_points(columns, PCD_FIELDS, PCD_TYPES)
+    x, y, yaw = scan["pose"]
+    held = ",".join(str(r) for r in scan["rings"])
+    note = f"# croprl scan: {scan['world']} world, robot pose x={x:g} y={y:g} yaw={yaw:g}, rings {held}\n"
+    path = Path(path)
+    with atomic_write(path) as handle:
+        handle.write(note.encode())
+        cloud.save(handle)
+    return path
+
+
+def check_pcd_path(path: str | Path) -> Path:
+    """`path` if it names a .pcd: `croprl replay` and `read_scans` know a .pcd by its suffix."""
+    path = Path(path)
+    if path.suffix != ".pcd":
+        raise ValueError(f"--pcd {path}: must end in .pcd (croprl replay reads a .pcd file by its suffix)")
+    return path
 
 
 def draw_scan(scan: dict, path: Path) -> None:

@@ -51,7 +51,7 @@ def record_sim(
     loaded = load_policy(policy)
     world = loaded.world
     env = CropRowEnv(
-        EnvConfig(num_envs=1, world=world, history=loaded.history, mode="eval", expose_points=True, seed=seed)
+        EnvConfig(num_envs=1, world=world, inputs=loaded.inputs, mode="eval", expose_points=True, seed=seed)
     )
     full = Lidar(replace(world.lidar, rings=tuple(range(len(world.lidar.elevations_deg)))))
     middle = list(world.lidar.rings)

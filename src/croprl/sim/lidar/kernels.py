@@ -15,8 +15,9 @@ unchanged.
 
 A scan of one environment (`cast_one`): find the plants whose stalk or leaves can reach the cull box
 and splat them (`splat_plants`, `splat_plant`), add the ground (`add_ground`, `add_ground_rays`), then
-turn each (column, channel) into a return with noise and dropout (`ray_return`, `ray_point`) and write
-it as a point and/or into the row map's voxel bits (`write_returns`), and finally the row map itself.
+turn each (column, channel) of the columns they touched into a return with noise and dropout
+(`ray_return`, `ray_point`) and write it as a point and/or into the row map's voxel bits
+(`write_returns`), and finally the row map itself.
 
 The row map's and the noise's scalar steps are plain Python where they are defined (`rowmap` imports
 without Numba for the robot; `noise` is shared with the PyTorch path): they are compiled here. Numba's
@@ -39,10 +40,14 @@ from croprl.sim.lidar import noise
 from croprl.sim.lidar.noise import DROPOUT_STREAM, NORMAL_TABLE
 
 register_jitable(rowmap.cell_coordinates)  # called by accumulate_point
-accumulate_point = njit(rowmap.accumulate_point)
+# once per return and once per plant and leaf: inlined, not called (a call per return, with its two
+# arrays, cost 15 % of a row-map cast; the plant's and leaf's draws 5 % more)
+accumulate_point = njit(rowmap.accumulate_point, inline="always")
 occupancy_from_bits = njit(rowmap.occupancy_from_bits)
 truncated_normal = njit(noise.truncated_normal, inline="always")
 dropped = njit(noise.dropped, inline="always")
+plant_at = njit(getattr(F.plant_at, "py_func", F.plant_at), inline="always")
+leaf_at = njit(getattr(F.leaf_at, "py_func", F.leaf_at), inline="always")
 
 # The steps of a scan, and the splats' helpers, are inlined by Numba (at its IR level): left as calls,
 # with their many array arguments, they cost 5 % (row maps) to 13 % (full scans) of the kernel's time.
@@ -139,12 +144,13 @@ def stalk_ray(t_in, t_out, top, slope, current):
 
 
 @njit
-def splat_stalk(depth, px, py, radius, top, tan_el, cos_az, sin_az, inv_dtheta):
+def splat_stalk(depth, touched, px, py, radius, top, tan_el, cos_az, sin_az, inv_dtheta):
     """Nearest hits of one stalk (level-frame centre px, py; top z relative to the sensor)."""
     columns = cos_az.shape[0]
     m_lo, m_hi, r2_minus = stalk_span(px, py, radius, 0.0, inv_dtheta, columns)
     for m in range(m_lo, m_hi + 1):
         mm = m if m < columns else m - columns
+        touched[mm] = 1
         t_in, t_out = circle_crossing(px, py, r2_minus, cos_az[mm], sin_az[mm])
         if t_in == np.inf:
             continue
@@ -153,7 +159,7 @@ def splat_stalk(depth, px, py, radius, top, tan_el, cos_az, sin_az, inv_dtheta):
 
 
 @njit
-def splat_stalk_tilted(depth, px, py, radius, top, beams, inv_dtheta):
+def splat_stalk_tilted(depth, touched, px, py, radius, top, beams, inv_dtheta):
     """`splat_stalk` for a tilted sensor: each ray of a column meets the circle on its own
     horizontal direction. beams = (ux, uy, slope, shift, ...) as `tilt_rays` gives them."""
     ux, uy, slope, shift = beams[0], beams[1], beams[2], beams[3]
@@ -161,6 +167,7 @@ def splat_stalk_tilted(depth, px, py, radius, top, beams, inv_dtheta):
     m_lo, m_hi, r2_minus = stalk_span(px, py, radius, shift, inv_dtheta, columns)
     for m in range(m_lo, m_hi + 1):
         mm = m if m < columns else m - columns
+        touched[mm] = 1
         for k in range(channels):  # no crossing: t_in = inf keeps the depth
             t_in, t_out = circle_crossing(px, py, r2_minus, ux[mm, k], uy[mm, k])
             depth[mm, k] = stalk_ray(t_in, t_out, top, slope[mm, k], depth[mm, k])
@@ -258,23 +265,38 @@ def leaf_crossing(ax, ay, dx, dy, cross_a, z_a, z_b, ux, uy):
     return t, z_a + s * (z_b - z_a)
 
 
+@step
+def mask_channels(mask, channels):
+    """(k_lo, k_hi): the channels from the lowest to the highest set in `mask` (`leaf_reach`'s), the
+    only ones a leaf's columns need testing in (a leaf is thin: one or two channels reach most)."""
+    k_lo, k_hi = 0, 0
+    for k in range(channels):
+        if (mask >> k) & 1:
+            if k_hi == 0:
+                k_lo = k
+            k_hi = k + 1
+    return k_lo, k_hi
+
+
 @njit
-def splat_leaf(depth, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, inv_dtheta):
+def splat_leaf(depth, touched, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, inv_dtheta):
     """Nearest hits of one leaf: the vertical quad over segment a-b whose lower edge runs from z_a
     to z_b and whose upper edge lies `width` above it (z relative to the sensor)."""
     columns = cos_az.shape[0]
     reach = leaf_reach(ax, ay, bx, by, z_a, z_b, width, tan_el)
     mask = reach[0]
     m_lo, m_hi = leaf_span(ax, ay, bx, by, reach, 0.0, inv_dtheta, columns)
+    k_lo, k_hi = mask_channels(mask, tan_el.shape[0])
     dx, dy = bx - ax, by - ay
     cross_a = ax * dy - ay * dx
     for m in range(m_lo, m_hi + 1):
         mm = m if m < columns else m - columns
+        touched[mm] = 1
         t, z_low = leaf_crossing(ax, ay, dx, dy, cross_a, z_a, z_b, cos_az[mm], sin_az[mm])
         if t == np.inf:
             continue
         z_high = z_low + width
-        for k in range(tan_el.shape[0]):  # branch-free: these outcomes are unpredictable
+        for k in range(k_lo, k_hi):  # branch-free: these outcomes are unpredictable
             z = t * tan_el[k]
             current = depth[mm, k]
             ok = (z >= z_low) & (z <= z_high) & (t < current) & (((mask >> k) & 1) == 1)
@@ -282,7 +304,7 @@ def splat_leaf(depth, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, i
 
 
 @njit
-def splat_leaf_tilted(depth, ax, ay, bx, by, z_a, z_b, width, beams, inv_dtheta):
+def splat_leaf_tilted(depth, touched, ax, ay, bx, by, z_a, z_b, width, beams, inv_dtheta):
     """`splat_leaf` for a tilted sensor: each ray of a column crosses the leaf on its own horizontal
     direction. beams = (ux, uy, slope, shift, lowest slope, highest slope) as `tilt_rays` gives them."""
     ux, uy, slope, shift = beams[0], beams[1], beams[2], beams[3]
@@ -293,6 +315,7 @@ def splat_leaf_tilted(depth, ax, ay, bx, by, z_a, z_b, width, beams, inv_dtheta)
     cross_a = ax * dy - ay * dx
     for m in range(m_lo, m_hi + 1):
         mm = m if m < columns else m - columns
+        touched[mm] = 1
         for k in range(channels):  # branch-free, as in splat_leaf; no crossing: t = inf is no hit
             t, z_low = leaf_crossing(ax, ay, dx, dy, cross_a, z_a, z_b, ux[mm, k], uy[mm, k])
             z = t * slope[mm, k]
@@ -366,7 +389,7 @@ def world_box(box, sx, sy, c, s):
 
 
 @step
-def splat_plants(depth, p, fkey, sensor, box, mount_z, rays, inv_dtheta, tilted, beams):
+def splat_plants(depth, touched, p, fkey, sensor, box, mount_z, rays, inv_dtheta, tilted, beams):
     """Splat every plant of field `p` whose reach overlaps the box's world bounds: rows by their
     lateral band, plants by their index range along x. sensor = (x, y, yaw, cos yaw, sin yaw); a
     `tilted` sensor's rays are `beams` (`tilt_rays`), a level one's `rays`."""
@@ -388,18 +411,18 @@ def splat_plants(depth, p, fkey, sensor, box, mount_z, rays, inv_dtheta, tilted,
         if y_row + p[F.AMPLITUDE] + extent < wy_lo or y_row - p[F.AMPLITUDE] - extent > wy_hi:
             continue
         for i in range(i_lo, i_hi + 1):
-            splat_plant(depth, p, fkey, row, i, leaves, reach, sensor, box, mount_z, tan_el, cos_az, sin_az,
-                        inv_dtheta, slopes, tilted, beams)  # fmt: skip
+            splat_plant(depth, touched, p, fkey, row, i, leaves, reach, sensor, box, mount_z, tan_el, cos_az,
+                        sin_az, inv_dtheta, slopes, tilted, beams)  # fmt: skip
 
 
 @step
-def splat_plant(depth, p, fkey, row, i, leaves, reach, sensor, box, mount_z, tan_el, cos_az, sin_az, inv_dtheta,
-                slopes, tilted, beams):  # fmt: skip
+def splat_plant(depth, touched, p, fkey, row, i, leaves, reach, sensor, box, mount_z, tan_el, cos_az, sin_az,
+                inv_dtheta, slopes, tilted, beams):  # fmt: skip
     """Splat plant i of `row`, its stalk and its leaves, where they reach into the box.
 
     A hit is nearer than the ray's exit from the box, so inside the box: a stalk (or leaf) that does
     not reach into the box cannot be hit, and skipping it is exact."""
-    present, x, y, radius, height = F.plant_at(p, fkey, row, i)
+    present, x, y, radius, height = plant_at(p, fkey, row, i)
     if not present:
         return
     sx, sy, yaw, c, s = sensor
@@ -409,14 +432,14 @@ def splat_plant(depth, p, fkey, row, i, leaves, reach, sensor, box, mount_z, tan
         return
     if not (px + radius < box[0] or px - radius > box[1] or py + radius < box[2] or py - radius > box[3]):
         if tilted:
-            splat_stalk_tilted(depth, px, py, radius, height - mount_z, beams, inv_dtheta)
+            splat_stalk_tilted(depth, touched, px, py, radius, height - mount_z, beams, inv_dtheta)
         else:
-            splat_stalk(depth, px, py, radius, height - mount_z, tan_el, cos_az, sin_az, inv_dtheta)
+            splat_stalk(depth, touched, px, py, radius, height - mount_z, tan_el, cos_az, sin_az, inv_dtheta)
     # the rays' height band at the farthest any leaf of this plant can be
     far = math.sqrt(px * px + py * py) + reach
     band_lo, band_hi = far * min(slopes[0], 0.0), far * max(slopes[1], 0.0)
     for leaf in range(leaves):
-        azimuth, base, length, droop, width = F.leaf_at(p, fkey, row, i, leaf, radius, height)
+        azimuth, base, length, droop, width = leaf_at(p, fkey, row, i, leaf, radius, height)
         if base - droop - mount_z > band_hi or base + width - mount_z < band_lo:
             continue
         ca, sa = math.cos(azimuth - yaw), math.sin(azimuth - yaw)
@@ -426,17 +449,18 @@ def splat_plant(depth, p, fkey, row, i, leaves, reach, sensor, box, mount_z, tan
             continue
         z_a, z_b = base - mount_z, base - droop - mount_z
         if tilted:
-            splat_leaf_tilted(depth, ax, ay, bx, by, z_a, z_b, width, beams, inv_dtheta)
+            splat_leaf_tilted(depth, touched, ax, ay, bx, by, z_a, z_b, width, beams, inv_dtheta)
         else:
-            splat_leaf(depth, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, inv_dtheta)
+            splat_leaf(depth, touched, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, inv_dtheta)
 
 
 @step
-def add_ground(depth, tan_el, limit_max, mount_z):
+def add_ground(depth, touched, tan_el, limit_max, mount_z):
     """The ground plane: each descending channel meets it at one horizontal distance."""
     for k in range(tan_el.shape[0]):
         t_ground = mount_z / -tan_el[k] if tan_el[k] < 0.0 else np.inf
         if t_ground < limit_max[k]:  # else no column of this ring can return the ground
+            touched[:] = 1
             for m in range(depth.shape[0]):
                 depth[m, k] = min(depth[m, k], t_ground)
 
@@ -477,28 +501,41 @@ def ray_point(hit, rng, cos_el, sin_el, cos_az, sin_az):
 
 
 @step
-def write_returns(e, depth, limit, horizontal, noise_key, rays, lidar_scalars, points_out, bits, map_spec):
+def write_returns(e, depth, touched, limit, horizontal, noise_key, rays, lidar_scalars, points_out, bits, map_spec):
     """Every ray's return as a sensor-frame float32 point (NaN for none): into points_out[e] and/or
     the row map's voxel bits, as map_spec = (row-map float32 constants (N, 5), one row per scan,
-    levels, want points, want row map, cells_x, cells_y) asks."""
+    levels, want points, want row map, cells_x, cells_y) asks. Columns not `touched` (no splat and
+    no ground lowered their depth) hold no return: a row-map cast passes them by.
+
+    The returns are gathered first and put into the voxel bits after, in a loop of their own: one
+    loop per ray that also waited on the bits' read-modify-write made a row-map cast 10 % slower."""
     map_constants, map_levels, want_points, want_map, cells_x, cells_y = map_spec
     _, cos_el, sin_el, cos_az, sin_az = rays  # once per scan, as in splat_plants
     min_range, noise_std, dropout = lidar_scalars[2], lidar_scalars[3], lidar_scalars[4]
     constants = map_constants[e]  # this scan's: a row map in units of the row spacing reads its field's
     channels = cos_el.shape[0]
+    returns = np.empty((depth.shape[0] * channels if want_map else 1, 3), dtype=np.float32)
+    count = 0
     for m in range(depth.shape[0]):
+        if not (want_points or touched[m]):
+            continue
         for k in range(channels):
             ray = m * channels + k
             hit, rng = ray_return(
                 depth[m, k], limit[m, k], noise_key, ray, horizontal[m, k], min_range, noise_std, dropout
             )
+            if not (hit or want_points):
+                continue
             x, y, z = ray_point(hit, rng, cos_el[k], sin_el[k], cos_az[m], sin_az[m])
             if hit and want_map:
-                accumulate_point(bits, x, y, z, constants, cells_x, cells_y, map_levels)
+                returns[count, 0], returns[count, 1], returns[count, 2] = x, y, z
+                count += 1
             if want_points:
                 points_out[e, ray, 0] = x
                 points_out[e, ray, 1] = y
                 points_out[e, ray, 2] = z
+    for r in range(count):
+        accumulate_point(bits, returns[r, 0], returns[r, 1], returns[r, 2], constants, cells_x, cells_y, map_levels)
 
 
 @step
@@ -520,14 +557,21 @@ def cast_one(e, params, seeds, poses, box, level, rays, tilts, lidar_scalars, no
     inv_dtheta = rays.cos_az.shape[0] / (2.0 * math.pi)
     yaw = poses[e, 2]
     sensor = (poses[e, 0], poses[e, 1], yaw, math.cos(yaw), math.sin(yaw))
-    splat_plants(depth, params[e], F.field_key(seeds[e]), sensor, box, mount_z, rays, inv_dtheta, tilted, beams)
+    # the columns a splat or the ground may have lowered: the others hold no hit, and writing the
+    # returns skips them (a row-map cast's splats touch a few hundred of the 1800: 5 % of its time)
+    touched = np.zeros(depth.shape[0], dtype=np.uint8)
+    fkey = F.field_key(seeds[e])
+    splat_plants(depth, touched, params[e], fkey, sensor, box, mount_z, rays, inv_dtheta, tilted, beams)
     if tilted:
         add_ground_rays(depth, beams[2], mount_z)
+        touched[:] = 1
     else:
-        add_ground(depth, rays.tan_el, limit_max, mount_z)
+        add_ground(depth, touched, rays.tan_el, limit_max, mount_z)
     want_map = map_spec[3]
     bits = np.zeros(map_out.shape[1] * map_out.shape[2] if want_map else 1, dtype=np.int64)
-    write_returns(e, depth, limit, horizontal, noise_keys[e], rays, lidar_scalars, points_out, bits, map_spec)
+    write_returns(
+        e, depth, touched, limit, horizontal, noise_keys[e], rays, lidar_scalars, points_out, bits, map_spec
+    )
     if want_map:
         occupancy_from_bits(bits, map_spec[1], map_out[e])
 

@@ -90,8 +90,8 @@ def main() -> None:
             poses = [
                 (
                     x,
-                    y + amplitude * math.sin(frequency * x),
-                    yaw + math.atan(amplitude * frequency * math.cos(frequency * x)),
+                    y + F.sinusoid_centre(amplitude, frequency, x),
+                    yaw + math.atan(F.sinusoid_slope(amplitude, frequency, x)),
                 )
                 for x, y, yaw in offsets
             ]
