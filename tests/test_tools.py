@@ -150,8 +150,16 @@ def test_bench_times_about_40_000_env_steps_a_timing_within_one_episode():
     assert WARM_UP + REPEATS * MAX_STEPS < 200  # the default world's 20 s episodes: no mass time-out inside
 
 
-@pytest.mark.parametrize("device", ["gpu", "cuda:x"] + ([] if torch.cuda.is_available() else ["cuda"]))
-def test_bench_on_a_device_it_cannot_use_is_one_line(device, capsys):
+GPUS = torch.cuda.device_count() if torch.cuda.is_available() else 0
+
+
+@pytest.mark.parametrize(
+    "device, problem",
+    [("gpu", "a device is cpu, cuda or cuda:N"), ("cuda:x", "a device is cpu, cuda or cuda:N"),
+     (f"cuda:{GPUS}", "no CUDA device" if GPUS == 0 else f"this machine has {GPUS} CUDA device(s)")]
+    + ([] if GPUS else [("cuda", "this PyTorch build sees no CUDA device (use --device cpu)")]),
+)
+def test_bench_on_a_device_it_cannot_use_is_one_line(device, problem, capsys):
     assert main(["bench", "--device", device]) == 2
     err = capsys.readouterr().err
-    assert err == f"croprl bench: error: --device {device}: this PyTorch sees no such device (cpu, cuda, cuda:N)\n"
+    assert err.startswith(f"croprl bench: error: --device {device}: ") and problem in err and err.count("\n") == 1

@@ -64,15 +64,13 @@ def _bench(args) -> int:
     from croprl.sim.bench import run
 
     sizes = tuple(int(s) for s in args.envs.split(","))
-    if args.device != "cpu":
-        import re
+    from croprl.sim.device import check_device
 
-        import torch
-
-        if not re.fullmatch(r"cuda(:\d+)?", args.device) or not torch.cuda.is_available():
-            message = f"--device {args.device}: this PyTorch sees no such device (cpu, cuda, cuda:N)"
-            print(f"croprl bench: error: {message}", file=sys.stderr)
-            return 2
+    try:
+        check_device(args.device)
+    except ValueError as error:
+        print(f"croprl bench: error: {error}", file=sys.stderr)
+        return 2
     run(sizes=sizes, as_json=args.json, steps=args.steps, peer_envs=args.peer_envs, device=args.device,
         update_steps=args.update_steps)
     return 0

@@ -16,6 +16,8 @@ import numpy as np
 from croprl.config_spec import SettingError, check_fields, choice, flag, part, setting, whole
 from croprl.rowmap import RowMapConfig
 
+# a run's env settings that are its policy's inputs (PolicyInputs' fields but the row map, the world's)
+INPUT_SETTINGS = ("history", "observation", "last_command")
 OBSERVATIONS = ("row_map", "points")  # a frame: the paper's row map, or the raw scan (its no-downsampling setting)
 
 

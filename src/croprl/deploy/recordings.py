@@ -226,6 +226,12 @@ def read_scans(
     yield from read_bag(path, topic, strict=strict, notes=notes)
 
 
+def simulated_intensity(xyz: np.ndarray) -> np.ndarray:
+    """An intensity for simulated returns (N, 3), which have none: 10 per metre of range, at most 255.
+    Nothing reads it back (the row map is geometry only); drivers publish the field, so recordings do."""
+    return np.minimum(np.linalg.norm(xyz, axis=1) * 10, 255)
+
+
 def write_bag(
     path: str | Path,
     scans: list[tuple[float, np.ndarray, np.ndarray]],
@@ -249,8 +255,7 @@ def write_bag(
         for stamp, xyz, ring in scans:
             keep = np.isfinite(xyz).all(axis=1)  # the driver publishes returns only
             xyz, ring = xyz[keep], ring[keep]
-            rng = np.linalg.norm(xyz, axis=1)
-            body = encode(xyz, ring, intensity=np.minimum(rng * 10, 255), time=np.zeros(len(xyz)), layout=layout)
+            body = encode(xyz, ring, intensity=simulated_intensity(xyz), time=np.zeros(len(xyz)), layout=layout)
             sec = int(stamp)
             msg = PointCloud2(
                 header=Header(stamp=Time(sec=sec, nanosec=round((stamp - sec) * 1e9)), frame_id=frame_id),

@@ -252,11 +252,9 @@ def evaluate_from_args(args) -> dict:
     check_value("--trials", args.trials, whole(at_least=1))
     check_value("--length (m, the row)", args.length, number(above=0.0, at_most=MAX_ROW_LENGTH))
     check_value("--seed", args.seed, SEED)
-    if str(args.device).startswith("cuda"):
-        import torch
+    from croprl.sim.device import check_device
 
-        if not torch.cuda.is_available():
-            raise ValueError(f"--device {args.device}: this PyTorch build sees no CUDA device (use --device cpu)")
+    check_device(args.device)
     if args.policy:
         from croprl.policy.controller import load_policy
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from croprl.learn.presets import PRESETS
+from croprl.policy_io import INPUT_SETTINGS
 from croprl.sim.gym_env import CropRowVectorEnv, make_vector_env
 from croprl.world import WorldConfig
 
@@ -27,6 +28,6 @@ def make_vec(
         if preset not in PRESETS:
             raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
         env = PRESETS[preset]["env"]
-        settings = {key: env[key] for key in ("history", "observation", "last_command") if key in env} | settings
+        settings = {key: env[key] for key in INPUT_SETTINGS if key in env} | settings
         world = PRESETS[preset]["world"] if world is None else world
     return make_vector_env(num_envs=num_envs, world=world, render_mode=render_mode, **settings)

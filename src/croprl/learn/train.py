@@ -31,6 +31,7 @@ from croprl.learn.runner import CropRowRunner
 from croprl.policy.checkpoint import CheckpointError, load_checkpoint
 from croprl.policy.controller import PolicyController
 from croprl.policy.run_config import observation_size, upgrade_config, world_of
+from croprl.sim.device import check_device
 from croprl.sim.threads import UpdateThreads
 from croprl.yaml_io import load_yaml
 
@@ -73,8 +74,7 @@ def run(args) -> Path | None:
         cfg = config_from_args(args)
         name = args.name or cfg["preset"]
         run_dir = Path(args.runs_dir) / f"{name}-{time.strftime('%Y%m%d-%H%M%S')}"
-    if str(cfg["device"]).startswith("cuda") and not torch.cuda.is_available():
-        raise ValueError(f"--device {cfg['device']}: this PyTorch build sees no CUDA device (use --device cpu)")
+    check_device(cfg["device"])
     if rank == 0:
         run_dir.mkdir(parents=True, exist_ok=True)
         write_text(run_dir / "config.yaml", yaml.safe_dump(cfg, sort_keys=False))  # whole or the old one kept

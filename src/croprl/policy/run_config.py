@@ -14,11 +14,10 @@ import torch
 from tensordict import TensorDict
 
 from croprl.config_spec import SettingError
-from croprl.policy_io import PolicyInputs
+from croprl.policy_io import INPUT_SETTINGS, PolicyInputs
 from croprl.world import WorldConfig, legacy_world, world_from_dict
 
 # the keys of cfg["env"] that say what the actor reads (`inputs_of`); the rest configure the env
-INPUT_KEYS = ("history", "observation", "last_command")
 
 
 def world_of(cfg: dict) -> WorldConfig:
@@ -123,7 +122,7 @@ def make_env(cfg: dict, rank: int = 0):
     from croprl.sim.env import CropRowEnv, EnvConfig
 
     world = world_of(cfg)
-    options = {key: value for key, value in cfg["env"].items() if key not in INPUT_KEYS}
+    options = {key: value for key, value in cfg["env"].items() if key not in INPUT_SETTINGS}
     try:
         env_cfg = EnvConfig(
             **options, inputs=inputs_of(cfg, world), world=world, seed=cfg["seed"] * 1000 + rank, device=cfg["device"]

@@ -32,7 +32,7 @@ from gymnasium.vector import AutoresetMode
 from gymnasium.vector.utils import batch_space
 
 from croprl.config_spec import SEED, check_value
-from croprl.policy_io import PolicyInputs
+from croprl.policy_io import INPUT_SETTINGS, PolicyInputs
 from croprl.sim.env import CropRowEnv, EnvConfig
 from croprl.world import WorldConfig, load_world
 
@@ -219,7 +219,7 @@ def make_vector_env(
     `observation` and `last_command` given; `settings` may set any other EnvConfig value (fields, seed,
     device, ...). `gym.make_vec("croprl/CropRow-v0", ...)` reaches it through `croprl.learn.gym_entry`,
     which adds a preset's settings."""
-    inputs = {key: settings.pop(key) for key in ("history", "observation", "last_command") if key in settings}
+    inputs = {key: settings.pop(key) for key in INPUT_SETTINGS if key in settings}
     world = world if isinstance(world, WorldConfig) else load_world(world or "default")
     if inputs and "inputs" in settings:
         raise ValueError(f"give inputs or {', '.join(inputs)}, not both")

@@ -22,6 +22,7 @@ import torch
 
 from croprl.config_spec import SEED, check_value, number
 from croprl.deploy.atomic import atomic_write
+from croprl.deploy.recordings import simulated_intensity
 from croprl.sim import field as F
 from croprl.sim.lidar import Lidar
 from croprl.world import make_world
@@ -130,7 +131,7 @@ def write_pcd(scan: dict, path: str | Path) -> Path:
     xyz, ring = scan["points"], scan["ring"]
     keep = np.isfinite(xyz).all(axis=1)  # the driver publishes returns only
     xyz, ring = xyz[keep], ring[keep]
-    intensity = np.minimum(np.linalg.norm(xyz, axis=1) * 10, 255)  # as `recordings.write_bag` gives it
+    intensity = simulated_intensity(xyz)  # as `recordings.write_bag` gives it
     columns = [xyz[:, 0], xyz[:, 1], xyz[:, 2], intensity.astype(np.float32), ring]
     cloud = pypcd4.PointCloud.from_points(columns, PCD_FIELDS, PCD_TYPES)
     x, y, yaw = scan["pose"]
