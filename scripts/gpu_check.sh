@@ -131,7 +131,7 @@ missing() {
   "$1" -c 'import importlib
 gone = []
 for name in ("torch numba yaml pytest embreex git rsl_rl tensordict tensorboard.backend.event_processing"
-             ".event_accumulator torch.utils.tensorboard croprl.learn.runner croprl.sim.bench").split():
+             ".event_accumulator torch.utils.tensorboard croprl.learn.runner croprl.learn.bench").split():
     try:
         importlib.import_module(name)
     except ImportError as error:

@@ -21,8 +21,8 @@ from pathlib import Path
 
 import torch
 
+from croprl.learn.bench import BENCH_FIELDS, row_following_actions
 from croprl.sim import lidar
-from croprl.sim.bench import BENCH_FIELDS, row_following_actions
 from croprl.sim.env import CropRowEnv
 from croprl.sim.lidar.pattern import tilt_matrices
 

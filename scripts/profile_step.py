@@ -29,7 +29,7 @@ import time
 
 import torch
 
-from croprl.sim.bench import BENCH_FIELDS, row_following_actions
+from croprl.learn.bench import BENCH_FIELDS, row_following_actions
 from croprl.sim.env import CropRowEnv
 from croprl.sim.lidar import kernels
 

@@ -12,6 +12,7 @@ import pytest
 import torch
 
 from croprl.sim import robot as R
+from croprl.world.field import FieldConfig
 from croprl.world.robot import RobotConfig
 
 DEFAULT = RobotConfig()
@@ -243,3 +244,32 @@ def test_invalid_robot_config_raises_naming_the_field(kwargs, name):
     """An impossible robot is refused at construction, and the message says which field is wrong."""
     with pytest.raises(ValueError, match=name):
         RobotConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    "field",
+    [FieldConfig(), FieldConfig(frequency=2.6, row_spacing=0.55), FieldConfig(amplitude=0.0, row_spacing=0.9)],
+)
+def test_the_rows_a_contact_test_leaves_out_hold_no_plant_it_could_touch(field):
+    """nearby_plants reads only the rows that can reach the robot: the contact test says what a test
+    against every plant of every row near it says, in the corridor, off centre and between the rows."""
+    from croprl.sim import field as F
+
+    n = 3000
+    g = torch.Generator().manual_seed(7)
+    params = F.sample_params([field], torch.arange(n), g)
+    seeds = F.sample_seeds([field], torch.arange(n), g)
+    x = 5.0 + 10.0 * torch.rand(n, generator=g, dtype=torch.float64)
+    lateral = (torch.rand(n, generator=g, dtype=torch.float64) - 0.5) * 1.5 * params[:, F.ROW_SPACING]
+    yaw = (torch.rand(n, generator=g, dtype=torch.float64) - 0.5) * 1.0
+    pose = torch.stack((x, F.centre_y(params, x) + lateral, yaw), dim=1)
+    leaves = int(field.leaves_per_plant)
+    assert R.touching(pose, *R.nearby_plants(params, seeds, pose, DEFAULT.half_diagonal + 0.05, leaves), DEFAULT).any()
+    # every row of the field and every plant within 2 m along it: nothing left out by construction
+    rows = torch.arange(-field.rows_per_side, field.rows_per_side).expand(n, -1)
+    i_lo = torch.floor((x - 2.0) / params[:, F.PLANT_SPACING]).long()
+    index = (i_lo[:, None, None] + torch.arange(int(4.0 / field.plant_spacing) + 2)).expand(-1, rows.shape[1], -1)
+    plants = F.torch_plants(params, seeds, rows, index)
+    every = R.touching(pose, plants, F.torch_leaves(params, plants, leaves), DEFAULT)
+    near = R.touching(pose, *R.nearby_plants(params, seeds, pose, DEFAULT.half_diagonal + 0.05, leaves), DEFAULT)
+    assert torch.equal(near, every), f"{int((near != every).sum())} of {n} poses disagree"

@@ -125,7 +125,7 @@ def test_scan_bad_rings_or_pcd_path_is_one_line_and_writes_nothing(tmp_path, cap
 
 def test_bench_prints_json_with_the_documented_keys(capsys):
     pytest.importorskip("embreex")
-    from croprl.sim.bench import run
+    from croprl.learn.bench import run
 
     run(sizes=(8,), as_json=True, steps=2, peer_envs=8, update_steps=2)
     result = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
@@ -144,7 +144,7 @@ def test_bench_prints_json_with_the_documented_keys(capsys):
 
 
 def test_bench_times_about_40_000_env_steps_a_timing_within_one_episode():
-    from croprl.sim.bench import MAX_STEPS, REPEATS, WARM_UP, steps_per_timing
+    from croprl.learn.bench import MAX_STEPS, REPEATS, WARM_UP, steps_per_timing
 
     assert steps_per_timing(1024) == 40 and steps_per_timing(4096) == 10 and steps_per_timing(256) == MAX_STEPS
     assert WARM_UP + REPEATS * MAX_STEPS < 200  # the default world's 20 s episodes: no mass time-out inside

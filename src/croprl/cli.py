@@ -61,7 +61,7 @@ def _scan(args) -> int:
 
 
 def _bench(args) -> int:
-    from croprl.sim.bench import run
+    from croprl.learn.bench import run
 
     sizes = tuple(int(s) for s in args.envs.split(","))
     from croprl.sim.device import check_device
@@ -180,7 +180,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench = sub.add_parser("bench", help="env steps/s and Embree's scan rate, in one run")
     bench.add_argument("--json", action="store_true", help="print the results as one JSON object on the last line")
     bench.add_argument("--envs", default="256,1024,4096", help="comma-separated environment counts")
-    bench.add_argument("--steps", type=int, default=None, help="timed steps per size (default: about 30k env steps)")
+    bench.add_argument(
+        "--steps", type=int, default=None, help="timed steps per timing (default: about 41k env steps, at most 60)"
+    )
     bench.add_argument("--device", default="cpu", help="where the env steps: cpu, cuda or cuda:N (Embree: the CPU)")
     bench.add_argument("--peer-envs", type=int, default=1024, help="scans Embree casts for the ratio")
     bench.add_argument("--update-steps", type=int, default=20, help="PPO update steps timed per thread count")

@@ -81,13 +81,19 @@ class EnvTimer:
         env, elapsed, resets = self.env, 0.0, 0
         for _ in range(steps):
             actions = row_following_actions(env, self.generator)  # the stand-in policy is not timed
+            self._synchronize()
             start = time.perf_counter()
             _, _, dones, _ = env.step(actions)
+            self._synchronize()  # a CUDA step returns before its kernels end: time them, not their launch
             elapsed += time.perf_counter() - start
             resets += int(dones.sum())
         self.env_steps += env.num_envs * steps
         self.resets += resets
         return env.num_envs * steps / elapsed
+
+    def _synchronize(self) -> None:
+        if self.env.device.type == "cuda":
+            torch.cuda.synchronize(self.env.device)
 
     @property
     def reset_fraction(self) -> float:
