@@ -1,0 +1,8 @@
+controller: geometric
+world: default
+physics: kinematic
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 173.24651789665222

@@ -1,0 +1,8 @@
+controller: geometric
+world: rough
+physics: kinematic
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 153.43327474594116

@@ -1,0 +1,8 @@
+controller: oracle
+world: clean
+physics: kinematic
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 328.12822103500366

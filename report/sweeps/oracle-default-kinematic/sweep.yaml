@@ -1,0 +1,8 @@
+controller: oracle
+world: default
+physics: kinematic
+trials: 15
+length: 100.0
+seed: 0
+seconds:
+  deterministic: 376.3285834789276
