@@ -124,3 +124,26 @@ def simulated_scans(mount_height: float = MOUNT, count: int = 4, seed: int = 0, 
     with torch.inference_mode():
         points, _ = lidar.update(env.params, env.seeds, env.pose, torch.arange(count), points=True)
     return points.numpy(), lidar.ring.numpy()
+
+
+# -- policies for other sensors and mounts: the recording's model, another sensor section ---------
+
+
+def policy_for(rec: Recording, out: Path, model: str = "vlp-16", **sensor) -> Path:
+    """A directory holding the recording's ONNX model and a policy.json whose sensor is the built-in `model`
+    (its table, the channels in the row map's band) with `sensor`'s entries (sector_deg, ring_numbering,
+    mount_height...) on top: a policy for another robot without training one (the ONNX reads row maps only)."""
+    from dataclasses import replace
+
+    from croprl.deploy.config import DeployConfig
+    from croprl.world.lidar import BAND_DEG
+    from croprl.world.sensors import channels_in_band, sensor_model
+
+    config = DeployConfig.read(rec.json_path)
+    table = sensor_model(model).elevations_deg
+    entries = {"elevations_deg": table, "rings": channels_in_band(table, BAND_DEG), "model": model,
+               "ring_numbering": None, **sensor}  # fmt: skip
+    out.mkdir(parents=True, exist_ok=True)
+    shutil.copy(rec.onnx_path, out / config.model_file)
+    replace(config, sensor=replace(config.sensor, **entries)).write(out / "policy.json")
+    return out

@@ -291,6 +291,14 @@ VLP16_DEG = [float(e) for e in range(-15, 16, 2)]
         ("sensor.elevations_deg", [*VLP16_DEG[:-1], math.inf], r"sensor.elevations_deg\[15\]: .*got inf"),
         ("sensor.min_range", 200.0, "sensor.min_range: 200.0 must be below max_range 100.0"),
         ("sensor.mount_z", 0.4, "sensor.mount_z: unknown entry"),
+        ("sensor.model", "os1-65", r"sensor.model: must be one of vlp-16, .*os1-128, .*custom, got 'os1-65'"),
+        ("sensor.model", "os1-64", r"sensor.elevations_deg: not the os1-64's table \(64 channels"),  # a VLP-16's
+        ("sensor.model", None, "sensor.model: must be a non-empty string, got None"),  # only its absence derives it
+        ("sensor.ring_numbering", "top_first", "sensor.ring_numbering: must be one of lowest_first, highest_first"),
+        ("sensor.sector_deg", [90.0, 90.0], r"sensor.sector_deg: must be \[from, to\] spanning more than 0"),
+        ("sensor.sector_deg", [-90.0], r"sensor.sector_deg: must be \[from, to\]"),
+        ("sensor.sector_deg", [0.0, 400.0], r"sensor.sector_deg\[1\]: must be a number in \[-360, 360\] deg"),
+        ("sensor.sector_deg", "front", "sensor.sector_deg: must be a non-empty list"),
         ("sensor", [0.4], "sensor: must be an object"),
         ("row_map.voxel_size", "0.1", r"row_map.voxel_size: must be a number .*got the str '0.1'"),
         ("row_map.x_length", 2.95, "RowMapConfig.x_length = 2.95 m is not a whole number"),  # RowMapConfig's own

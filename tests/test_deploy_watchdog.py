@@ -160,7 +160,7 @@ def test_reset_forgets_the_stamps_a_new_run_starts_from(rec, follower):
         (CoverageCheck, "min_coverage", 1e-9),  # any one sector would pass for a whole revolution
         (CoverageCheck, "min_coverage", True),
         (CoverageCheck, "sectors", 2),
-        (ChannelCheck, "tolerance_deg", 5),  # wider than the channels' spacing: every point matches one
+        (ChannelCheck, "tolerance", 0.5),  # half the spacing: a point between two channels would match both
         (ChannelCheck, "max_unmatched", 0.999),  # another sensor's scan would pass
         (ChannelCheck, "max_disagreement", 0.999),  # a mis-numbered scan would pass
     ],
@@ -195,7 +195,7 @@ def test_silence_of_a_day_stops_at_the_longest_timeout(rec):
     "make",
     [
         lambda: WatchdogConfig(ground=None),
-        lambda: ChannelCheck(tolerance_deg=math.nan),
+        lambda: ChannelCheck(tolerance=math.nan),
         lambda: ChannelCheck(max_disagreement=1.0),
         lambda: ChannelCheck(max_unmatched=-0.1),
         lambda: CoverageCheck(min_coverage=math.nan),

@@ -70,10 +70,34 @@ def test_the_json_carries_the_training_preprocessing(exported):
     assert config.sensor.rings == (6, 7, 8, 9)
     assert config.sensor.elevations_deg[6:10] == (-3.0, -1.0, 1.0, 3.0)
     assert (config.sensor.min_range, config.sensor.mount_height) == (0.0, 0.40)
+    assert (config.sensor.model, config.sensor.ring_numbering, config.sensor.sector_deg) == (
+        "vlp-16", "lowest_first", (-180.0, 180.0),
+    )  # fmt: skip
     assert config.croprl_version == __version__
     assert config.model_file == "policy.onnx" and config.model_sha256 == sha256_of(onnx_path)
     assert json.loads(json_path.read_text())["format"] == "croprl-deploy-1"
     assert config.source["checkpoint"].endswith("policy.pt")
+
+
+def test_the_json_carries_another_sensors_model_numbering_and_sector(tmp_path):
+    from croprl.learn import presets
+    from croprl.policy.checkpoint import save_checkpoint
+    from croprl.policy.run_config import build_actor
+    from croprl.world import make_world
+    from croprl.world.lidar import LidarConfig
+    from croprl.world.sensors import sensor_model
+
+    cfg = presets.resolve("cpu", {"actor.hidden_dims": [8]})
+    world = make_world("default")
+    world.lidar = LidarConfig(model="os1-128", mount_height=0.5, sector_deg=(-90.0, 90.0))  # front half only
+    cfg["world"] = world.to_dict()
+    checkpoint = save_checkpoint({"actor_state_dict": build_actor(cfg).state_dict(), "config": cfg, "iteration": 0},
+                                 tmp_path / "os1.pt")  # fmt: skip
+    assert main(["export", str(checkpoint), "--out", str(tmp_path / "export")]) == 0
+    sensor = DeployConfig.read(tmp_path / "export" / "policy.json").sensor
+    assert (sensor.model, sensor.ring_numbering, sensor.sector_deg) == ("os1-128", "highest_first", (-90.0, 90.0))
+    assert sensor.elevations_deg == sensor_model("os1-128").elevations_deg and sensor.mount_height == 0.5
+    assert sensor.rings == tuple(range(52, 76))  # the 24 channels in the band, -3.9 to +3.9 deg
 
 
 def test_cli_export_errors(tmp_path, capsys):

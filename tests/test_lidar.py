@@ -1,7 +1,9 @@
-"""The VLP-16 caster: agreement with Embree, backend parity, exact culling, sensor model, tilt."""
+"""The LiDAR caster: agreement with Embree, backend parity, exact culling, sensor model, tilt, every
+built-in sensor, a mount's sector."""
 
 import itertools
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -9,10 +11,11 @@ import torch
 
 from croprl.rowmap import RowMapConfig, row_map
 from croprl.sim import field as F
-from croprl.sim.lidar import NOISE_CLIP, Lidar, cull_box, ray_directions
-from croprl.sim.lidar.pattern import rotation_angles, tilt_matrices
+from croprl.sim.lidar import NOISE_CLIP, Lidar, cull_box
+from croprl.sim.lidar.pattern import rotation_angles, tilt_matrices, visible_points
 from croprl.world.field import FieldConfig
 from croprl.world.lidar import LidarConfig
+from croprl.world.sensors import SENSOR_MODELS
 
 
 def make_fields(cfg: FieldConfig, n: int, seed: int = 0):
@@ -64,27 +67,54 @@ def test_analytic_cast_agrees_with_embree(field_cfg, tilt):
     sensor and tilted ones, Embree casting each ray along its world direction (yaw @ tilt @ d0)
     from the sensor mount_height above the ground."""
     pytest.importorskip("embreex")
-    from croprl.sim.embree_reference import EmbreeScene, field_triangles
-
     cfg = LidarConfig(max_range=30.0, rings=tuple(range(16)), **NOISE_FREE)
-    lidar = Lidar(cfg)
     params, seeds = make_fields(field_cfg, 1, seed=3)
-    hits = agree = 0
-    for pose in corridor_poses(3, field_cfg.amplitude, field_cfg.frequency, seed=1):
-        points, _ = lidar.update(params, seeds, pose[None], torch.zeros(1, dtype=torch.int64), tilt=tilt)
-        ours = np.linalg.norm(points[0].numpy().astype(np.float64), axis=1)
-        x, y, yaw = pose.tolist()
-        scene = EmbreeScene(field_triangles(params, seeds, x - 31, x + 31, sides=128, origin=(x, y)))
-        directions = ray_directions(cfg, yaw, tilt[0].numpy() if tilt is not None else None)
-        origins = np.tile([0.0, 0.0, cfg.mount_height], (len(directions), 1))
-        theirs = scene.ranges(origins, directions)
-        theirs[theirs > cfg.max_range] = np.nan
-        either = np.isfinite(ours) | np.isfinite(theirs)
-        close = np.isfinite(ours) & np.isfinite(theirs) & (np.abs(ours - theirs) < 1e-3)
-        hits += either.sum()
-        agree += close.sum()
+    poses = corridor_poses(3, field_cfg.amplitude, field_cfg.frequency, seed=1)
+    hits, agree = embree_agreement(cfg, params, seeds, poses, [tilt])
     assert hits > 40000
     assert agree / hits >= 0.999, f"only {agree / hits:.5f} of {hits} rays agree within 1 mm"
+
+
+def embree_agreement(cfg: LidarConfig, params, seeds, poses, tilts) -> tuple[int, int]:
+    """(rays that hit in either caster, rays that hit in both within 1 mm) of noise-free scans from
+    each pose, each tilt in `tilts` (None: level), against Embree on environment 0's field built as
+    128-sided prisms with caps, leaf quads and a ground plane (one scene per pose); and every ray the
+    mount hides returns nothing in both."""
+    from croprl.sim.embree_reference import EmbreeScene, field_triangles
+
+    lidar, hidden = Lidar(cfg), ~visible_points(cfg)
+    hits = agree = 0
+    for pose in poses:
+        x, y, yaw = pose.tolist()
+        scene = EmbreeScene(field_triangles(params, seeds, x - 31, x + 31, sides=128, origin=(x, y)))
+        for tilt in tilts:
+            points, _ = lidar.update(params, seeds, pose[None], torch.zeros(1, dtype=torch.int64), tilt=tilt)
+            ours = np.linalg.norm(points[0].numpy().astype(np.float64), axis=1)
+            theirs = scene.scan(cfg, yaw, tilt[0].numpy() if tilt is not None else None)
+            assert np.isnan(ours[hidden]).all() and np.isnan(theirs[hidden]).all()
+            either = np.isfinite(ours) | np.isfinite(theirs)
+            close = np.isfinite(ours) & np.isfinite(theirs) & (np.abs(ours - theirs) < 1e-3)
+            hits += int(either.sum())
+            agree += int(close.sum())
+    return hits, agree
+
+
+@pytest.mark.parametrize("model", SENSOR_MODELS)
+def test_every_built_in_sensor_agrees_with_embree(model):
+    """Every channel of each built-in sensor (its own elevations, from -25 to +15 deg for the VLP-32C
+    and down to -30.67 deg for the HDL-32E), at a third of its columns, level and on a tilted mount:
+    >= 99.9 % of the rays that hit agree within 1 mm, as the VLP-16's do above."""
+    pytest.importorskip("embreex")
+    table = SENSOR_MODELS[model]
+    cfg = LidarConfig(
+        model=model, max_range=30.0, rings=tuple(range(table.channels)), columns=table.columns // 3, **NOISE_FREE
+    )
+    field_cfg = FieldConfig(frequency=2.6, gap_prob=0.1)
+    params, seeds = make_fields(field_cfg, 1, seed=3)
+    poses = corridor_poses(1, field_cfg.amplitude, field_cfg.frequency, seed=1)
+    hits, agree = embree_agreement(cfg, params, seeds, poses, [None, BODY_ON_MOUNT])
+    assert hits > 0.3 * 2 * cfg.num_points
+    assert agree / hits >= 0.999, f"{model}: only {agree / hits:.5f} of {hits} rays agree within 1 mm"
 
 
 def test_caps_are_hit_from_above():
@@ -132,6 +162,82 @@ def test_numba_and_torch_backends_are_identical(world_noise, tilted):
         assert differs == [False, True, True, True, False, True]
 
 
+# four sensors: level, rolled, a mount on tilted ground, 10 deg both
+FOUR_TILTS = MIXED_TILTS[[0, 1, 3, 5]]
+
+
+def assert_backends_identical(cfg: LidarConfig, roi: RowMapConfig, tilt=FOUR_TILTS):
+    """Both casters on one batch of noisy scans, a sensor for each tilt (level ones among them): the
+    same points to the last bit, the same row maps, whole and culled. Returns the kernel's points and maps."""
+    lidar, n = Lidar(cfg), len(tilt)
+    params, seeds = make_fields(FieldConfig(), n)
+    poses = corridor_poses(n, 0.2, 1.8)
+    keys = torch.arange(n) * 11 + 3
+    p_numba, m_numba = lidar.update(params, seeds, poses, keys, row_map=roi, backend="numba", tilt=tilt)
+    p_torch, m_torch = lidar.update(params, seeds, poses, keys, row_map=roi, backend="torch", tilt=tilt)
+    assert torch.equal(torch.isnan(p_numba), torch.isnan(p_torch))
+    finite = ~torch.isnan(p_numba)
+    assert torch.equal(p_numba[finite], p_torch[finite])
+    assert torch.equal(m_numba, m_torch)
+    for backend in ("numba", "torch"):
+        _, m_culled = lidar.update(params, seeds, poses, keys, row_map=roi, points=False, backend=backend, tilt=tilt)
+        assert torch.equal(m_numba, m_culled)
+    return p_numba, m_numba
+
+
+@pytest.mark.parametrize("model", SENSOR_MODELS)
+def test_every_built_in_sensor_casts_the_same_on_both_backends(model):
+    """Each built-in, reading its channels in the band (24 of the OS1-128's: no fixed channel count
+    anywhere), on a batch of level and tilted sensors: both casters bit for bit, and its row map
+    stays the 30 x 30 of the paper's. A quarter of its columns and a 10 m range keep the dense
+    PyTorch cast cheap on a CPU (the channels are what differs between sensors)."""
+    cfg = LidarConfig(model=model, max_range=10.0, columns=SENSOR_MODELS[model].columns // 4)
+    points, maps = assert_backends_identical(cfg, RowMapConfig())
+    assert points.shape == (4, cfg.columns * len(cfg.rings), 3)
+    assert maps.shape[1:] == (30, 30) and maps.sum() > 0
+
+
+# a mount that hides part of the revolution: the front half; all but a mast 40 deg wide behind; the
+# rear half, an interval that wraps through 180 deg
+SECTORS = {"front-half": (-90.0, 90.0), "mast-behind": (-160.0, 160.0), "rear-half": (90.0, -90.0)}
+
+
+@pytest.mark.parametrize("sector", SECTORS.values(), ids=SECTORS.keys())
+def test_a_mount_sector_hides_its_columns_on_both_casters(sector):
+    """The columns outside the mount's sector return nothing, on both casters bit for bit, level and
+    tilted, for points and row maps (a map centred on the sensor, so the hidden part shows); every
+    return lies in the sector, and each visible column returns what the full circle's does (the
+    same rays, the same noise)."""
+    roi = RowMapConfig(x_min=-1.5)
+    full_cfg = LidarConfig(max_range=10.0, columns=900)  # half the columns: 0.4 deg, 90 deg is still one
+    cfg = replace(full_cfg, sector_deg=sector)
+    points, maps = assert_backends_identical(cfg, roi)
+    params, seeds = make_fields(FieldConfig(), 4)  # assert_backends_identical's batch
+    poses, keys = corridor_poses(4, 0.2, 1.8), torch.arange(4) * 11 + 3
+    full, full_maps = Lidar(full_cfg).update(params, seeds, poses, keys, row_map=roi, tilt=FOUR_TILTS)
+    visible = torch.as_tensor(visible_points(cfg))
+    assert 0 < int(visible.sum()) < len(visible)
+    assert points[:, ~visible].isnan().all()
+    assert torch.equal(points[:, visible].nan_to_num(), full[:, visible].nan_to_num())
+    hit = ~points[..., 0].isnan()
+    azimuth = torch.rad2deg(torch.atan2(points[..., 1], points[..., 0]).double())[hit]  # the sensor frame
+    start, end = sector
+    assert (torch.remainder(azimuth - start, 360.0) <= (end - start) % 360.0 + 1e-4).all()
+    assert torch.equal(row_map(points, roi), maps) and not torch.equal(maps, full_maps)
+
+
+def test_a_front_half_sensor_agrees_with_embree():
+    """The Embree reference drops the columns a mount hides too, and agrees on the others."""
+    pytest.importorskip("embreex")
+    cfg = LidarConfig(max_range=30.0, rings=tuple(range(16)), sector_deg=(-90.0, 90.0), **NOISE_FREE)
+    field_cfg = FieldConfig(frequency=2.6, gap_prob=0.1)
+    params, seeds = make_fields(field_cfg, 1, seed=3)
+    poses = corridor_poses(1, field_cfg.amplitude, field_cfg.frequency, seed=1)
+    hits, agree = embree_agreement(cfg, params, seeds, poses, [None, BODY_ON_MOUNT])
+    assert hits > 20000
+    assert agree / hits >= 0.999, f"only {agree / hits:.5f} of {hits} rays agree within 1 mm"
+
+
 needs_cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device (scripts/gpu_check.sh)")
 
 
@@ -165,14 +271,26 @@ def assert_caster_gives_the_kernels_scans(device: str, num_envs: int, cfg: Lidar
     assert torch.equal(m_kernel, m_culled.cpu())
 
 
+# the default VLP-16; the most channels in the band (24) and the most irregular table of the other
+# built-ins (the VLP-32C's 200 m held to 100: the dense cast grows with the area); a front-half mount
+CUDA_SENSORS = {
+    "vlp-16": LidarConfig(),
+    "os1-128": LidarConfig(model="os1-128"),
+    "vlp-32c": LidarConfig(model="vlp-32c", max_range=100.0),
+    "vlp-16-front-half": LidarConfig(sector_deg=(-90.0, 90.0)),
+}
+
+
 @needs_cuda
+@pytest.mark.parametrize("cfg", CUDA_SENSORS.values(), ids=CUDA_SENSORS.keys())
 @pytest.mark.parametrize("tilted", [False, True], ids=["level", "mixed-tilts"])
-def test_the_cuda_caster_gives_the_cpu_kernels_scans_to_the_last_bit(tilted):
-    """The GPU trains on the scans the CPU evaluates on: 64 full-range (100 m) noisy scans of a curved
-    field with gaps, from level sensors or a mix of level and tilted ones, cast on CUDA, are the Numba
-    kernel's to the last bit. Without CUDA, test_numba_and_torch_backends_are_identical makes the same
-    comparison on PyTorch's CPU path."""
-    assert_caster_gives_the_kernels_scans("cuda", 64, LidarConfig(), tilted)
+def test_the_cuda_caster_gives_the_cpu_kernels_scans_to_the_last_bit(tilted, cfg):
+    """The GPU trains on the scans the CPU evaluates on: 64 full-range noisy scans of a curved field
+    with gaps, from level sensors or a mix of level and tilted ones, cast on CUDA, are the Numba
+    kernel's to the last bit, for other sensors and a mount's sector too. Without CUDA,
+    test_numba_and_torch_backends_are_identical and the tests after it make the same comparison on
+    PyTorch's CPU path."""
+    assert_caster_gives_the_kernels_scans("cuda", 64, cfg, tilted)
 
 
 def test_an_identity_tilt_is_the_level_scan_exactly():
@@ -415,6 +533,9 @@ def test_same_noise_key_same_scan():
         (dict(mount_height=0.0), "mount_height"),
         (dict(mount_roll_deg=30.0), "mount_roll_deg"),
         (dict(mount_pitch_deg=(-31.0, 0.0)), "mount_pitch_deg"),
+        (dict(sector_deg=(30.0, 30.0)), "sector_deg"),  # zero width
+        (dict(sector_deg=(-360.0, 90.0)), "sector_deg"),  # more than a turn
+        (dict(sector_deg=(-90.0,)), "sector_deg"),
     ],
 )
 def test_invalid_lidar_config_names_the_field(kwargs, name):

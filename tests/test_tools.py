@@ -132,7 +132,7 @@ def test_bench_prints_json_with_the_documented_keys(capsys):
     assert set(result) >= {"env_steps_per_s", "embree_scans_per_s", "ratio", "peak_memory_mb"}
     assert result["env_steps_per_s"]["8"] > 0 and result["embree_scans_per_s"] > 0
     assert all(result["update_ms"][load][threads] > 0 for load in ("idle", "busy") for threads in ("1", "2"))
-    assert result["device"] == "cpu"
+    assert result["device"] == "cpu" and result["sensor"] == "vlp-16" and result["rays_per_scan"] == 7200
     # the median of 3 timings, env and Embree in turn, each with its spread and its own ratio
     assert result["repeats"] == 3 and result["steps_per_timing"]["8"] == 2 and len(result["ratio_pairs"]) == 3
     lo, hi = result["env_steps_per_s_range"]["8"]
@@ -141,6 +141,20 @@ def test_bench_prints_json_with_the_documented_keys(capsys):
     assert lo <= result["embree_scans_per_s"] <= hi
     assert abs(result["ratio"] - result["env_steps_per_s"]["8"] / result["embree_scans_per_s"]) < 0.011
     torch.set_num_threads(2)
+
+
+def test_bench_sensor_is_a_built_in_in_the_default_world(capsys):
+    """`croprl bench --sensor NAME` swaps only the LiDAR (the VLP-16's world is the default one itself);
+    an unknown name is one line and exit code 2."""
+    from croprl.learn.bench import bench_world
+    from croprl.world import make_world
+
+    assert bench_world("vlp-16") == make_world("default")
+    world = bench_world("os1-128")
+    assert world.lidar.model == "os1-128" and len(world.lidar.rings) == 24 and world.field == make_world().field
+    assert main(["bench", "--sensor", "os2-128"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("croprl bench: error: --sensor must be one of vlp-16, ") and err.count("\n") == 1, err
 
 
 def test_bench_times_about_40_000_env_steps_a_timing_within_one_episode():

@@ -72,7 +72,7 @@ def test_a_bad_value_is_one_line_naming_its_key(key, text):
 
 
 def test_a_refusal_says_what_the_value_must_be():
-    with pytest.raises(ValueError, match=r"world.lidar.max_range: .* finite number in \(0, 1000\], got inf"):
+    with pytest.raises(ValueError, match=r"world.lidar.max_range: .* finite number in \(0, 1000\], or null, got inf"):
         presets.resolve("cpu", {"world.lidar.max_range": float("inf")})
     with pytest.raises(ValueError, match=r"3000 x 3000 x 400 grid, 3.6e\+09 voxels .* voxel_size >= 0.0151 m"):
         presets.resolve("cpu", {"world.row_map.voxel_size": 0.001})

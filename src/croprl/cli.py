@@ -65,14 +65,19 @@ def _bench(args) -> int:
 
     sizes = tuple(int(s) for s in args.envs.split(","))
     from croprl.sim.device import check_device
+    from croprl.world.sensors import SENSOR_MODELS
 
     try:
         check_device(args.device)
     except ValueError as error:
         print(f"croprl bench: error: {error}", file=sys.stderr)
         return 2
+    if args.sensor not in SENSOR_MODELS:
+        print(f"croprl bench: error: --sensor must be one of {', '.join(SENSOR_MODELS)}, got {args.sensor!r}",
+              file=sys.stderr)  # fmt: skip
+        return 2
     run(sizes=sizes, as_json=args.json, steps=args.steps, peer_envs=args.peer_envs, device=args.device,
-        update_steps=args.update_steps)
+        update_steps=args.update_steps, sensor=args.sensor)
     return 0
 
 
@@ -186,6 +191,9 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--device", default="cpu", help="where the env steps: cpu, cuda or cuda:N (Embree: the CPU)")
     bench.add_argument("--peer-envs", type=int, default=1024, help="scans Embree casts for the ratio")
     bench.add_argument("--update-steps", type=int, default=20, help="PPO update steps timed per thread count")
+    bench.add_argument(
+        "--sensor", default="vlp-16", help="the default world's LiDAR, a built-in (world.sensors): vlp-16, os1-128, ..."
+    )
     bench.set_defaults(run=_bench)
 
     train = sub.add_parser("train", help="train a policy with rsl-rl PPO (default preset: cpu)")

@@ -148,16 +148,16 @@ def flag() -> Spec:
     return Spec(BOOL)
 
 
-def choice(*options: str) -> Spec:
-    return Spec(CHOICE, choices=options)
+def choice(*options: str, optional: bool = False) -> Spec:
+    return Spec(CHOICE, choices=options, optional=optional)
 
 
 def text() -> Spec:
     return Spec(TEXT)
 
 
-def sequence(item: Spec, fewest: int, most: int) -> Spec:
-    return Spec(SEQUENCE, item=item, length=(fewest, most))
+def sequence(item: Spec, fewest: int, most: int, optional: bool = False) -> Spec:
+    return Spec(SEQUENCE, item=item, length=(fewest, most), optional=optional)
 
 
 def part(cls: type) -> Spec:

@@ -2,10 +2,11 @@
 
     croprl export runs/<run>                       # policy.onnx + policy.json beside it
     follower = RowFollower("runs/<run>/policy.json")
-    v, omega = follower.step(points, ring)         # one VLP-16 scan -> the command (or a stop, and why)
+    v, omega = follower.step(points, ring)         # one LiDAR scan -> the command (or a stop, and why)
 
-Modules: `config` (the JSON the runtime preprocesses by), `channels` (middle-channel selection, ring
-checked by elevation, the sensor's identity), `coverage` (does a scan go round), `corridor` (plants on
+Modules: `config` (the JSON the runtime preprocesses by), `channels` (the policy's channels, by ring in
+its sensor's numbering checked by elevation, the sensor's identity), `beams` (a unit-calibrated sensor's
+channels from its scan's beams), `coverage` (does a scan cover the policy's sector), `corridor` (plants on
 both sides of the robot), `ground` (the mount height from the scan's own ground), `watchdog` (its
 limits, stamps and clocks), `reasons` (the stop codes), `follower` (the runtime), `pointcloud2`
 (PointCloud2 decoding by its field table), `recordings` (rosbag2 and .pcd readers) and `mcap_crc`

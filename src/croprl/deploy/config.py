@@ -30,6 +30,8 @@ from pathlib import Path
 
 from croprl.policy_io import PolicyInputs
 from croprl.rowmap import RowMapConfig
+from croprl.world.lidar import CUSTOM, sector_width
+from croprl.world.sensors import RING_NUMBERINGS, SENSOR_MODELS, model_of_table
 
 FORMAT = "croprl-deploy-1"
 DIGEST_KEY = "config_sha256"
@@ -94,7 +96,9 @@ _SENSOR = {
     "mount_x": Bounds(-5.0, 5.0, "m"),
     "mount_y": Bounds(-5.0, 5.0, "m"),
     "mount_height": MOUNT_HEIGHT,
+    "sector_deg": Bounds(-360.0, 360.0, "deg"),  # each end of the azimuth interval the mount leaves
 }
+FULL_CIRCLE = (-180.0, 180.0)  # deg, a sensor no mount hides anything of (policy.json before sector_deg)
 
 
 def _set(obj, name: str, value) -> None:
@@ -115,18 +119,26 @@ def _text(setting: str, value) -> str:
 
 @dataclass(frozen=True)
 class SensorConfig:
-    elevations_deg: tuple[float, ...]  # deg, per ring: ring r looks at elevations_deg[r] (ring 0 lowest)
-    rings: tuple[int, ...]  # the rings the policy reads (the middle four of a VLP-16)
+    elevations_deg: tuple[float, ...]  # deg, per channel: channel c looks at elevations_deg[c] (channel 0 lowest)
+    rings: tuple[int, ...]  # the channels the policy reads (the middle four of a VLP-16), counted from the lowest
     min_range: float  # m, returns nearer than this are dropped, as in training
     max_range: float  # m
     mount_x: float  # m, sensor position in the robot frame
     mount_y: float  # m
     mount_height: float  # m, above the ground: the row map's height band is relative to it
+    # the built-in sensor (croprl.world.sensors) or "custom"; None: the built-in whose table elevations_deg
+    # is, else "custom" (policy.json before it: the VLP-16's table, so "vlp-16")
+    model: str | None = None
+    # how the driver numbers a point's `ring` (RING_NUMBERINGS); None: the model's ("lowest_first" for "custom")
+    ring_numbering: str | None = None
+    # deg, (from, to): the azimuth interval the mount leaves the sensor, counter-clockwise, as the world's
+    # lidar.sector_deg; the returns outside it are dropped, as training never saw them
+    sector_deg: tuple[float, float] = FULL_CIRCLE
 
     def __post_init__(self):
         for name, bounds in _SENSOR.items():
             setting, value = f"sensor.{name}", getattr(self, name)
-            many = name in ("elevations_deg", "rings")
+            many = name in ("elevations_deg", "rings", "sector_deg")
             _set(self, name, _sequence(setting, value, bounds) if many else bounds.check(setting, value))
         elevations, rings = self.elevations_deg, self.rings
         if any(b <= a for a, b in zip(elevations, elevations[1:], strict=False)):
@@ -139,6 +151,36 @@ class SensorConfig:
             )
         if not self.min_range < self.max_range:
             raise DeployConfigError(f"sensor.min_range: {self.min_range} must be below max_range {self.max_range}")
+        self._check_model()
+        if len(self.sector_deg) != 2 or not 0.0 < sector_width(self.sector_deg) <= 360.0:
+            raise DeployConfigError(
+                f"sensor.sector_deg: must be [from, to] spanning more than 0 and at most 360 deg of azimuth, "
+                f"got {list(self.sector_deg)}"
+            )
+
+    def _check_model(self) -> None:
+        """A built-in's name with its own table, or "custom"; a numbering the drivers use."""
+        model = self.model
+        if model is None:
+            known = model_of_table(self.elevations_deg)
+            model = CUSTOM if known is None else known.name
+        if not isinstance(model, str) or (model != CUSTOM and model not in SENSOR_MODELS):
+            known = ", ".join([*SENSOR_MODELS, CUSTOM])
+            raise DeployConfigError(f"sensor.model: must be one of {known}, got {model!r}")
+        if model != CUSTOM and SENSOR_MODELS[model].elevations_deg != self.elevations_deg:
+            raise DeployConfigError(
+                f"sensor.elevations_deg: not the {model}'s table ({SENSOR_MODELS[model].channels} channels "
+                f"{SENSOR_MODELS[model].elevations_deg[0]:+g} to {SENSOR_MODELS[model].elevations_deg[-1]:+g} deg), "
+                f"got {len(self.elevations_deg)} channels {self.elevations_deg[0]:+g} to {self.elevations_deg[-1]:+g}"
+            )
+        numbering = self.ring_numbering
+        if numbering is None:
+            numbering = "lowest_first" if model == CUSTOM else SENSOR_MODELS[model].ring_numbering
+        if numbering not in RING_NUMBERINGS:
+            known = ", ".join(RING_NUMBERINGS)
+            raise DeployConfigError(f"sensor.ring_numbering: must be one of {known}, got {numbering!r}")
+        _set(self, "model", model)
+        _set(self, "ring_numbering", numbering)
 
 
 # policy.json's entries, in the order croprl export writes them: the inputs flat among the rest
@@ -147,6 +189,7 @@ JSON_ENTRIES = (
     "observation_size", "croprl_version", "last_command", "one_sided_corridors", "source",
 )  # fmt: skip
 _ADDED_LATER = ("last_command", "one_sided_corridors", "source")  # JSON from before them: their defaults
+_SENSOR_ADDED_LATER = ("model", "ring_numbering", "sector_deg")  # JSON before them: a VLP-16, full circle
 
 
 @dataclass(frozen=True)
@@ -255,7 +298,11 @@ class DeployConfig:
             if not isinstance(last_command, bool):
                 raise DeployConfigError(f"last_command must be true or false, got {last_command!r}")
             row_map = RowMapConfig(**_row_map(top.pop("row_map")))
-            top["sensor"] = SensorConfig(**_entries(top["sensor"], _names(SensorConfig), "sensor."))
+            sensor = _entries(top["sensor"], _names(SensorConfig), "sensor.", optional=_SENSOR_ADDED_LATER)
+            for name in ("model", "ring_numbering"):  # null is no name: only a JSON without them derives them
+                if name in sensor:
+                    _text(f"sensor.{name}", sensor[name])
+            top["sensor"] = SensorConfig(**sensor)
             config = DeployConfig(PolicyInputs(row_map, history=history, last_command=last_command), **top)
         except (DeployConfigError, ValueError) as error:  # RowMapConfig's own checks raise ValueError
             raise DeployConfigError(f"{where}: {error}") from None

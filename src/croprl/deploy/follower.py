@@ -1,6 +1,7 @@
-"""RowFollower: one VLP-16 scan in, one (v, omega) command out, with NumPy and onnxruntime only.
+"""RowFollower: one LiDAR scan in, one (v, omega) command out, with NumPy and onnxruntime only.
 
-Per scan: middle channels (by ring, checked by elevation) -> the training row map
+Per scan: the policy's channels (by ring in its sensor's numbering, checked by elevation; by elevation
+where the scan has no ring field), the returns in its mount's sector -> the training row map
 (`croprl.rowmap.row_map`, the very code the simulator's kernel shares) -> the history of tau maps,
 oldest first (then the last action, for a policy that reads it) -> the exported policy ->
 omega = clip(a, -1, 1) * omega_max at the trained speed.
@@ -28,10 +29,10 @@ from typing import NamedTuple
 import numpy as np
 
 from croprl.deploy import config as deploy_config
-from croprl.deploy.channels import assign_channels, policy_points
+from croprl.deploy.channels import ChannelTable, policy_points, read_channels
 from croprl.deploy.config import DeployConfig, DeployConfigError, find_config
 from croprl.deploy.corridor import SIDES, CorridorBounds, CorridorCheck
-from croprl.deploy.coverage import describe_gap, sectors_filled
+from croprl.deploy.coverage import describe_gap, sectors_filled, sectors_seen
 from croprl.deploy.ground import Ground, measure_ground
 from croprl.deploy.pointcloud2 import CloudError, xyz_ring
 from croprl.deploy.reasons import (
@@ -53,6 +54,7 @@ from croprl.deploy.reasons import (
 from croprl.deploy.watchdog import Stamps, WatchdogConfig
 from croprl.policy_io import FrameHistory, actor_input, omega_of_action
 from croprl.rowmap import row_map
+from croprl.world.lidar import in_sector, sector_width
 
 __all__ = ["STOP", "Command", "CorridorCheck", "RowFollower", "ScanReport", "WatchdogConfig"]
 
@@ -69,7 +71,7 @@ STOP = Command(0.0, 0.0)
 class ScanReport:
     row_map: np.ndarray  # (cells_x, cells_y) float32
     ground: Ground | None  # None: too little ground seen to measure it
-    coverage: float  # share of azimuth sectors with a return
+    coverage: float  # share of the azimuth sectors the policy's sensor sees (its sector_deg) with a return
     occupied_cells: int  # row-map cells with anything in them
     corridor_cells: tuple[int, int] | None = None  # occupied (right, left) in the corridor check's window; None: off
 
@@ -114,6 +116,8 @@ class RowFollower:
         self.session = _session(self.model_path, threads)
         self._check_model(cfg)
         self._input = self.session.get_inputs()[0].name
+        self._channels = ChannelTable.of(cfg.sensor)  # the policy's table, its ring numbering, its units' spread
+        self._seen = sectors_seen(watchdog.coverage.sectors, cfg.sensor.sector_deg)
         self._frames: FrameHistory | None = None  # one robot's row-map history: the simulator's own code
         self._stamps = Stamps(watchdog.scan_timeout)
         self._since_ground: int | None = None  # scans since the ground was last measured in tolerance
@@ -170,14 +174,28 @@ class RowFollower:
         """One scan through every check that needs nothing but the scan; ScanError for the first it fails."""
         cfg, dog = self.config, self.watchdog
         xyz, ring = _coordinates(points, ring)
-        channel, _ = assign_channels(xyz, ring, cfg.sensor.elevations_deg, dog.channel_check)
-        filled = sectors_filled(xyz, channel >= 0, dog.coverage.sectors)  # the sensor's own returns only
-        coverage = float(np.count_nonzero(filled)) / len(filled)
+        channels = read_channels(xyz, ring, self._channels, dog.channel_check)
+        channel, origin = channels.channel, channels.origin
+        if origin.height != 0.0:  # from where the simulator casts: the beams' height (ouster-ros' sensor frame)
+            xyz = xyz - np.array([0.0, 0.0, origin.height], dtype=xyz.dtype)
+        sector = cfg.sensor.sector_deg
+        if sector_width(sector) < 360.0:  # what the mount hid in training is not read here either
+            with np.errstate(invalid="ignore"):
+                azimuth = np.degrees(np.arctan2(xyz[:, 1].astype(np.float64), xyz[:, 0].astype(np.float64)))
+            channel = np.where(in_sector(azimuth, sector), channel, -1)
+        seen = self._seen
+        filled = sectors_filled(xyz, channel >= 0, dog.coverage.sectors, seen)  # the sensor's own returns only
+        coverage = float(np.count_nonzero(filled & seen)) / np.count_nonzero(seen)
         if coverage < dog.coverage.min_coverage:
+            where = (
+                "of the revolution ("
+                if sector_width(sector) >= 360.0
+                else f"of the policy's sector (azimuth {sector[0]:+g} to {sector[1]:+g} deg: "
+            )
             raise ScanError(
                 PARTIAL_REVOLUTION,
-                f"returns in {coverage:.0%} of the revolution ({np.count_nonzero(filled)} of {len(filled)} sectors; "
-                f"{describe_gap(filled)}), fewer than {dog.coverage.min_coverage:.0%}: a partial scan",
+                f"returns in {coverage:.0%} {where}{np.count_nonzero(filled & seen)} of {np.count_nonzero(seen)} "
+                f"sectors; {describe_gap(filled | ~seen)}), fewer than {dog.coverage.min_coverage:.0%}: a partial scan",
             )
         selected = policy_points(xyz, channel, len(cfg.sensor.elevations_deg), cfg.sensor.rings, cfg.sensor.min_range)
         if len(selected) < dog.min_points:

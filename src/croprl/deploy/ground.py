@@ -7,9 +7,11 @@ A plane is fitted to those returns by RANSAC and refined by least squares on its
 sensor's height is its distance from that plane, which a roll or pitch of the robot over the
 ground does not change, and the plane's tilt is the robot's roll and pitch. Nothing lies below the
 ground, so the best plane is no ground at all where returns lie well beneath it (the lowest leaves
-of a layer hiding the ground, plants cut at some height by a plane through them). Only rings
-pointing further down than the largest accepted tilt are used, so that each of them points at the
-ground whichever way the robot leans.
+of a layer hiding the ground, plants cut at some height by a plane through them). Only the channels
+of the policy's own sensor table pointing further down than the largest accepted tilt are used
+(a VLP-16's -15 to -9 deg, an OS1-128's 37 lowest), so that each of them points at the ground
+whichever way the robot leans. The height is the beams' (the follower moves a scan published below
+them, ouster-ros' sensor frame, up to where they start), as the simulator's mount height is.
 
 Every setting of the check has bounds (`BOUNDS`): a tolerance of a metre or a grace of 10**9 scans
 would be a check that never stops the robot.

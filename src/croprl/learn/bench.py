@@ -1,11 +1,14 @@
 """`croprl bench`: environment steps per second, peak memory, and Embree's scan rate in the same run.
 
 The env step is everything training pays for: LiDAR + row map + dynamics + reward + resets, on fields
-mixing straight rows and f = 2.6 rad/m, training-style starts, in the `default` world. The actions come
+mixing straight rows and f = 2.6 rad/m, training-style starts, in the `default` world; with
+`sensor` (`croprl bench --sensor os1-128`) another built-in LiDAR of croprl.world.sensors replaces its
+VLP-16 there, mount and dropout kept, the row map reading that sensor's channels in the band. The actions come
 from a noisy row-following controller reading the true pose (a stand-in for a policy in training:
 most episodes run on, some end in collisions and resets).
 
-The peer is Intel Embree (embreex, 2 threads) casting the same 7200 rays per scan, from the same poses,
+The peer is Intel Embree (embreex, 2 threads) casting the same rays per scan (the VLP-16's 7200: 1800
+columns x the 4 channels in the band; those of a hidden sector left out), from the same poses,
 against the same fields tiled into one scene: each environment's stalks (32-sided prisms with caps),
 leaves and ground inside the region its row map can see (the same exact culling croprl's step uses,
 see `croprl.sim.lidar`), so both produce what the row map needs.
@@ -32,6 +35,7 @@ import resource
 import subprocess
 import sys
 import time
+from dataclasses import replace
 
 import numpy as np
 import torch
@@ -39,13 +43,28 @@ import torch
 from croprl.sim import field as F
 from croprl.sim.env import CropRowEnv
 from croprl.sim.lidar import cull_box, ray_directions, sensor_poses
+from croprl.sim.lidar.pattern import visible_points
+from croprl.world import WorldConfig, make_world
 from croprl.world.field import FieldConfig
+from croprl.world.lidar import LidarConfig
 
 REPEATS = 3  # timings of each figure: their median is the figure, their min-max its spread
 ENV_STEPS_PER_TIMING = 40_960  # env steps in one env timing: 40 steps at 1024 environments
 MAX_STEPS = 60  # steps in one timing at most: warm-up + REPEATS timings stay inside one 200-step episode
 WARM_UP = 3  # steps before any timing (compiled kernels load from Numba's disk cache, cull tables fill)
 BENCH_FIELDS = (FieldConfig(amplitude=0.0), FieldConfig(frequency=2.6, amplitude=0.20))
+DEFAULT_SENSOR = "vlp-16"  # the `default` world's own
+
+
+def bench_world(sensor: str = DEFAULT_SENSOR) -> WorldConfig:
+    """The `default` world with the built-in LiDAR `sensor` (its own, unchanged, for the VLP-16); an
+    unknown name is a SettingError naming lidar.model."""
+    world = make_world("default")
+    if sensor == DEFAULT_SENSOR:
+        return world
+    lidar = world.lidar
+    model = LidarConfig(model=sensor, mount_height=lidar.mount_height, dropout_prob=lidar.dropout_prob)
+    return replace(world, lidar=model)
 
 
 def row_following_actions(env: CropRowEnv, generator: torch.Generator, noise: float = 0.3) -> torch.Tensor:
@@ -69,8 +88,9 @@ def steps_per_timing(num_envs: int) -> int:
 class EnvTimer:
     """A bench env, warmed up, and what its timings have seen (env steps, resets)."""
 
-    def __init__(self, num_envs: int, seed: int = 0, device: str = "cpu"):
-        self.env = CropRowEnv(num_envs=num_envs, fields=BENCH_FIELDS, seed=seed, device=device)
+    def __init__(self, num_envs: int, seed: int = 0, device: str = "cpu", world: WorldConfig | None = None):
+        world = world if world is not None else bench_world()
+        self.env = CropRowEnv(num_envs=num_envs, fields=BENCH_FIELDS, seed=seed, device=device, world=world)
         self.generator = torch.Generator().manual_seed(seed)
         for _ in range(WARM_UP):
             self.env.step(row_following_actions(self.env, self.generator))
@@ -131,6 +151,7 @@ class EmbreePeer:
         sensors = sensor_poses(env.pose, cfg).numpy()
         extent = F.max_plant_extent(list(env.fields))
         parts, origins, directions = [], [], []
+        visible = visible_points(cfg)
         half = math.hypot(max(abs(box[0]), abs(box[1])), max(abs(box[2]), abs(box[3]))) + extent
         for e in range(env.num_envs):
             sx, sy, yaw = sensors[e]
@@ -153,6 +174,8 @@ class EmbreePeer:
                 parts.append(leaf_triangles(corners[keep]))
             parts.append(ground_triangles(-tile / 2, tile / 2, e * tile - tile / 2, e * tile + tile / 2))
             d = ray_directions(cfg, float(yaw))
+            if not visible.all():  # a hidden sector's rays return nothing: croprl does not cast them either
+                d = d[visible]
             directions.append(d)
             origins.append(np.tile([0.0, e * tile, cfg.mount_height], (len(d), 1)))
         scene = EmbreeScene(np.concatenate(parts))
@@ -167,9 +190,10 @@ class EmbreePeer:
         return self.num_scans / (time.perf_counter() - start)
 
 
-def full_scan_rate(num_envs: int = 64) -> float:
-    """croprl's full 100 m scans (every point, as the no-downsampling setting and `croprl scan` use)."""
-    env = CropRowEnv(num_envs=num_envs, fields=BENCH_FIELDS)
+def full_scan_rate(num_envs: int = 64, world: WorldConfig | None = None) -> float:
+    """croprl's full-range scans (every point of the channels in the band, as the no-downsampling
+    setting uses)."""
+    env = CropRowEnv(num_envs=num_envs, fields=BENCH_FIELDS, world=world if world is not None else bench_world())
     keys = torch.arange(num_envs)
     env.lidar.update(env.params[:2], env.seeds[:2], env.pose[:2], keys[:2], points=True)
     start = time.perf_counter()
@@ -237,13 +261,18 @@ def run(
     peer_envs: int = 1024,
     update_steps: int = 20,
     device: str = "cpu",
+    sensor: str = DEFAULT_SENSOR,
 ) -> dict:
+    world = bench_world(sensor)
     torch.set_num_threads(2)
     out = print if not as_json else (lambda *a, **k: print(*a, file=sys.stderr, **k))
-    out(f"croprl bench on {device}: default world, fields straight + f=2.6 rad/m, {os.cpu_count()} CPUs, "
+    lidar = world.lidar
+    out(f"croprl bench on {device}: default world, sensor {sensor} ({len(lidar.rings)} channels in the band "
+        f"{lidar.band_deg} deg x {lidar.columns} columns), fields straight + f=2.6 rad/m, {os.cpu_count()} CPUs, "
         "Numba kernel threads 2, PyTorch threads 2 (the env step holds PyTorch to 1 of them)")
     started = time.perf_counter()
-    result = {"device": device, "repeats": REPEATS, "env_steps_per_s": {}, "env_steps_per_s_range": {},
+    result = {"device": device, "sensor": sensor, "rays_per_scan": int(visible_points(lidar).sum()),
+              "repeats": REPEATS, "env_steps_per_s": {}, "env_steps_per_s_range": {},
               "steps_per_timing": {}, "reset_fraction": {}, "peak_rss_mb": {}}  # fmt: skip
 
     def record(n: int, n_steps: int, rates: list[float], timer: EnvTimer) -> None:
@@ -260,7 +289,7 @@ def run(
 
     peer = None
     for n in sizes:
-        timer = EnvTimer(n, device=device)
+        timer = EnvTimer(n, device=device, world=world)
         result["peak_rss_mb"][str(n)] = round(peak_rss_mb(), 1)
         if n == peer_envs:
             peer = timer  # timed below, in turn with Embree
@@ -269,9 +298,9 @@ def run(
         record(n, n_steps, [timer.time(n_steps) for _ in range(REPEATS)], timer)
         del timer
     if peer is None:
-        peer = EnvTimer(peer_envs, device=device)
+        peer = EnvTimer(peer_envs, device=device, world=world)
     # Embree reads the fields and poses on the CPU
-    embree = EmbreePeer(peer.env if device == "cpu" else EnvTimer(peer_envs).env)
+    embree = EmbreePeer(peer.env if device == "cpu" else EnvTimer(peer_envs, world=world).env)
     n_steps = steps or steps_per_timing(peer_envs)
     env_rates, embree_rates = [], []
     for _ in range(REPEATS):  # in turn: both see the same machine
@@ -286,7 +315,7 @@ def run(
     result["ratio"] = round(float(np.median(env_rates)) / scans["median"], 2)
     result["ratio_pairs"] = [round(e / s, 2) for e, s in zip(env_rates, embree_rates, strict=True)]
     del embree, peer  # the scene holds gigabytes
-    result["full_scans_per_s_64"] = round(full_scan_rate(), 1)
+    result["full_scans_per_s_64"] = round(full_scan_rate(world=world), 1)
     result["peak_memory_mb"] = round(peak_rss_mb(), 1)
     if device != "cpu":
         result["peak_gpu_memory_mb"] = round(torch.cuda.max_memory_allocated(device) / 2**20, 1)
@@ -298,7 +327,7 @@ def run(
     pairs = ", ".join(f"{r:.2f}" for r in result["ratio_pairs"])
     out(f"  ratio, median env steps/s at {peer_envs} / median Embree scans/s: {result['ratio']:.2f}  "
         f"(each pair, timed in turn: {pairs}; target >= 20 at 1024)")
-    out(f"  full 100 m scans (all points, 64 envs): {result['full_scans_per_s_64']:.0f} scans/s")
+    out(f"  full {lidar.max_range:g} m scans (all points, 64 envs): {result['full_scans_per_s_64']:.0f} scans/s")
     out(f"  peak memory (RSS): {result['peak_memory_mb']:.0f} MB")
     update = result["update_ms"] = update_times(update_steps)
     out(f"  PPO update, one cpu-preset mini-batch (median of {update_steps}), PyTorch threads 1 / 2:")

@@ -151,7 +151,8 @@ def resolve(preset: str, overrides: dict | None = None, world: str | None = None
     if preset not in PRESETS:
         raise ValueError(f"unknown preset {preset!r}; choose one of {', '.join(PRESETS)}")
     cfg = copy.deepcopy(PRESETS[preset])
-    cfg["world"] = load_world(world or cfg["world"]).to_dict()
+    loaded = load_world(world or cfg["world"])
+    cfg["world"] = loaded.to_dict()
     for dotted, value in (overrides or {}).items():
         node = cfg
         keys = dotted.split(".")
@@ -165,9 +166,21 @@ def resolve(preset: str, overrides: dict | None = None, world: str | None = None
             section = ".".join(keys[:-1]) or "the config"
             raise ValueError(f"unknown config key {dotted!r}; {section} has {', '.join(node)}")
         node[keys[-1]] = value
+    _rederive_sensor(cfg["world"], loaded.lidar, overrides or {})
     cfg["world"] = world_from_dict(cfg["world"]).to_dict()
     validate(cfg)
     return cfg
+
+
+def _rederive_sensor(world: dict, before, overrides: dict) -> None:
+    """`world.lidar.model=os1-64` (or a new table or band) as a world file naming it would: the
+    values the world took from its old sensor model (`before`, its LidarConfig) leave the tree, to
+    come from the new one; the values the world chose itself, and those overridden, stay."""
+    from croprl.world.lidar import rederived
+
+    given = {key.split(".")[2]: value for key, value in overrides.items() if key.startswith("world.lidar.")}
+    for name in rederived(before, given) if given else ():
+        world["lidar"].pop(name, None)
 
 
 # (dotted key, spec): a run's values, checked before anything is built, so a typo is one line naming

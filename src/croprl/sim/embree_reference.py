@@ -17,6 +17,8 @@ import numpy as np
 import torch
 
 from croprl.sim import field as F
+from croprl.sim.lidar.pattern import ray_directions, visible_points
+from croprl.world.lidar import LidarConfig
 
 
 def _embree():
@@ -102,4 +104,16 @@ class EmbreeScene:
             w.start()
         for w in workers:
             w.join()
+        return out
+
+    def scan(self, cfg: LidarConfig, yaw: float = 0.0, tilt: np.ndarray | None = None) -> np.ndarray:
+        """Ranges (P,) m of one scan of sensor `cfg` mount_height above the scene's origin, turned by
+        `yaw` and tilted by `tilt` (3, 3), in point order: NaN where it returns nothing (a miss, a hit
+        outside [min_range, max_range], a column the mount hides: not cast). Noise-free: no range
+        noise nor dropout; the nominal mount height."""
+        directions, visible = ray_directions(cfg, yaw, tilt), visible_points(cfg)
+        out = np.full(len(directions), np.nan)
+        origins = np.tile([0.0, 0.0, cfg.nominal().mount_height], (int(visible.sum()), 1))
+        ranges = self.ranges(origins, directions[visible])
+        out[visible] = np.where((ranges >= cfg.min_range) & (ranges <= cfg.max_range), ranges, np.nan)
         return out

@@ -24,7 +24,7 @@ from croprl.config_spec import SEED, check_value, number
 from croprl.deploy.atomic import atomic_write
 from croprl.deploy.recordings import simulated_intensity
 from croprl.sim import field as F
-from croprl.sim.lidar import Lidar
+from croprl.sim.lidar import Lidar, ring_of_points
 from croprl.world import make_world
 
 RINGS = ("all", "band")  # every channel of the sensor (what a robot sends), or the row map's only
@@ -91,7 +91,8 @@ def take_scan(
         "points": points,
         "ring": ring,
         "rings": np.unique(ring),  # the rings the scan holds
-        "row_map_rings": np.array(lidar_cfg.rings, dtype=np.uint16),  # the rings the row map is computed from
+        # the rings the row map is computed from, numbered as `ring` is (the vendor's numbers)
+        "row_map_rings": np.unique(ring_of_points(replace(lidar_cfg, columns=1))),
         "row_map": maps[0].numpy(),
         "plants": plants.numpy(),
         "leaves": corners.numpy().reshape(-1, 4, 3),

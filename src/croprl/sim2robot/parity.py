@@ -57,7 +57,7 @@ def record_sim(
     middle = list(world.lidar.rings)
     columns, n_rings = world.lidar.columns, len(world.lidar.elevations_deg)
     stamps, maps, omegas, recorded = [], [], [], []
-    ring = np.tile(np.arange(n_rings, dtype=np.uint16), columns)
+    ring = full.ring.numpy().astype(np.uint16)  # the vendor's ring numbers, as the robot's driver writes them
     # each step: the scan the policy read (all 16 rings, as a real VLP-16 sends them), its row map
     # and the command the simulator's policy gave for it
     for k, step in enumerate(rollout(env, loaded.controller(sampled=False), max_steps=scans)):

@@ -28,7 +28,7 @@ from pathlib import Path
 from croprl.config_spec import SettingError, check_fields, choice, flag, number, part, setting, text
 from croprl.rowmap import RowMapConfig
 from croprl.world.field import FieldConfig
-from croprl.world.lidar import LidarConfig
+from croprl.world.lidar import LidarConfig, rederived
 from croprl.world.robot import RobotConfig
 from croprl.world.terrain import TerrainConfig
 
@@ -238,6 +238,8 @@ def _build(default, tree: dict, path: str):
             values[name] = _build(current, tree[name], f"{path}.{name}")
         else:
             values[name] = _frozen(tree[name])
+    if isinstance(default, LidarConfig):  # a sensor named in the file brings its own table and numbers
+        values |= dict.fromkeys(rederived(default, tree))
     try:
         return type(default)(**values)
     except SettingError as error:  # the dotted key first: what a world file or --set names

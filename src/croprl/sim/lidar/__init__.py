@@ -1,9 +1,11 @@
-"""Velodyne VLP-16 LiDAR: 16 channels x 1800 columns per revolution, cast against the field.
+"""The spinning LiDAR (a Velodyne VLP-16, 16 channels x 1800 columns per revolution, or another of
+croprl.world.sensors), cast against the field.
 
 Laid out as Isaac Lab lays out its ray caster:
 
     config      LidarConfig: channels, columns, range, noise, mount (units in comments)
-    pattern     the rays: elevations, azimuths, each point's ring, directions; the point order; tilts
+    pattern     the rays: elevations, azimuths, each point's ring, directions; the point order; tilts;
+                the columns the mount's sector leaves (`visible_columns`)
     noise       range noise and dropout, one definition for both casters
     culling     the cull box of a row-map cast (grown for a tilted sensor) and each ray's hit limit (exact)
     kernels     the CPU caster (Numba): stalks and leaves splatted into a polar z-buffer, one scan per
@@ -26,6 +28,7 @@ from croprl.sim.lidar.noise import NOISE_CLIP
 from croprl.sim.lidar.pattern import (
     RayPattern,
     azimuths,
+    channel_of_points,
     elevations,
     ray_directions,
     ray_pattern,
@@ -40,6 +43,7 @@ __all__ = [
     "Lidar",
     "RayPattern",
     "azimuths",
+    "channel_of_points",
     "cull_box",
     "elevations",
     "ray_directions",

@@ -55,12 +55,14 @@ def cull_box(
 
 def hit_limits(rays: RayPattern, max_range: float, box: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Horizontal distance (columns, channels), m, beyond which a level sensor's hit is no return:
-    the exit of the ray from `box`, or max range; and its maximum per channel. A caster's depth
-    buffer starts at this, so geometry past it is rejected at once. (A tilted sensor's casters
-    compute theirs per ray, the same way.)"""
+    the exit of the ray from `box`, or max range, and 0 in the columns the mount hides; and its
+    maximum per channel. A caster's depth buffer starts at this, so geometry past it is rejected at
+    once, and a hidden column's rays (no hit is nearer than 0) return nothing: the sector costs no
+    test of its own. (A tilted sensor's casters compute theirs per ray, the same way.)"""
     with np.errstate(divide="ignore"):
         tx = np.where(rays.cos_az > 0, box[1] / rays.cos_az, np.where(rays.cos_az < 0, box[0] / rays.cos_az, np.inf))
         ty = np.where(rays.sin_az > 0, box[3] / rays.sin_az, np.where(rays.sin_az < 0, box[2] / rays.sin_az, np.inf))
     exit_t = np.minimum(tx, ty)
     limit = np.minimum(exit_t[:, None], max_range * rays.cos_el[None, :])
+    limit[rays.hidden] = 0.0
     return limit, limit.max(axis=0)

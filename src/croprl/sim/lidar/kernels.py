@@ -13,6 +13,9 @@ widen the columns a primitive can touch by the largest angle between a ray's hor
 and its column's azimuth, which keeps them exact. Level environments of a batch take the level path
 unchanged.
 
+The columns a mount hides (`LidarConfig.sector_deg`) start with a hit limit of 0: no surface is
+nearer, so they return nothing, and the full circle costs nothing for it.
+
 A scan of one environment (`cast_one`): find the plants whose stalk or leaves can reach the cull box
 and splat them (`splat_plants`, `splat_plant`), add the ground (`add_ground`, `add_ground_rays`), then
 turn each (column, channel) of the columns they touched into a return with noise and dropout
@@ -200,30 +203,36 @@ def band_reach(lo, hi, z_lo, z_hi, z_a, z_b, width, s_lo, s_hi):
 
 @step
 def leaf_reach(ax, ay, bx, by, z_a, z_b, width, tan_el):
-    """The channels that can hit a leaf (a bit mask) and the part [s_lo, s_hi] of its length a-b they
-    can reach (empty when s_lo > s_hi): an exact early-out, and a drooping leaf cast only in part."""
+    """(k_lo, k_hi, s_lo, s_hi): the channels k_lo..k_hi - 1 that can hit a leaf (none when k_lo >=
+    k_hi) and the part [s_lo, s_hi] of its length a-b they can reach (empty when s_lo > s_hi): an
+    exact early-out, and a drooping leaf cast only in part (a leaf is thin: one or two channels reach
+    most). Those channels are consecutive: tan_el ascends, and with it both ends of a channel's
+    height band (a product with a distance >= 0 is monotone in floating point too), so a range, of
+    any number of channels, is exactly the set."""
     # channel k can only hit where its height t * tan_el[k], over the leaf's horizontal distances
     # t in [d_min, d_max], meets the leaf's z span
     d_min, d_max, z_lo, z_hi = leaf_extent(ax, ay, bx, by, z_a, z_b, width)
     s_lo, s_hi = (1.0, 0.0) if z_a > z_b else (0.0, 1.0)  # drooping: grown to the part reached
-    mask = 0
+    k_lo, k_hi = 0, 0
     for k in range(tan_el.shape[0]):
         lo_k, hi_k = min(d_min * tan_el[k], d_max * tan_el[k]), max(d_min * tan_el[k], d_max * tan_el[k])
         reached, s_lo, s_hi = band_reach(lo_k, hi_k, z_lo, z_hi, z_a, z_b, width, s_lo, s_hi)
         if reached:
-            mask |= 1 << k
-    return mask, max(s_lo, 0.0), min(s_hi, 1.0)
+            if k_hi == 0:
+                k_lo = k
+            k_hi = k + 1
+    return k_lo, k_hi, max(s_lo, 0.0), min(s_hi, 1.0)
 
 
 @step
 def leaf_reach_tilted(ax, ay, bx, by, z_a, z_b, width, slope_lo, slope_hi):
     """`leaf_reach` for a tilted sensor, whose rays' slopes all lie in [slope_lo, slope_hi]: one band,
-    so the mask is 1 or 0."""
+    so the channel range is (0, 1), every channel tested, or (0, 0), none."""
     d_min, d_max, z_lo, z_hi = leaf_extent(ax, ay, bx, by, z_a, z_b, width)
     s_lo, s_hi = (1.0, 0.0) if z_a > z_b else (0.0, 1.0)
     lo, hi = min(d_min * slope_lo, d_max * slope_lo), max(d_min * slope_hi, d_max * slope_hi)
     reached, s_lo, s_hi = band_reach(lo, hi, z_lo, z_hi, z_a, z_b, width, s_lo, s_hi)
-    return (1 if reached else 0), max(s_lo, 0.0), min(s_hi, 1.0)
+    return 0, (1 if reached else 0), max(s_lo, 0.0), min(s_hi, 1.0)
 
 
 @step
@@ -241,10 +250,10 @@ def segment_azimuths(ax, ay, dx, dy, s_lo, s_hi):
 
 @step
 def leaf_span(ax, ay, bx, by, reach, shift, inv_dtheta, columns):
-    """(m_lo, m_hi): the columns a leaf can touch where rays reach it (reach = (mask, s_lo, s_hi) as
-    `leaf_reach` gives it), widened by `shift` as `shifted_column_span` says; empty when none do."""
-    mask, s_lo, s_hi = reach
-    if mask == 0 or s_lo > s_hi:
+    """(m_lo, m_hi): the columns a leaf can touch where rays reach it (reach = (k_lo, k_hi, s_lo, s_hi)
+    as `leaf_reach` gives it), widened by `shift` as `shifted_column_span` says; empty when none do."""
+    k_lo, k_hi, s_lo, s_hi = reach
+    if k_lo >= k_hi or s_lo > s_hi:
         return 0, -1
     lo, hi = segment_azimuths(ax, ay, bx - ax, by - ay, s_lo, s_hi)
     return shifted_column_span(lo, hi, shift, inv_dtheta, columns)
@@ -265,28 +274,14 @@ def leaf_crossing(ax, ay, dx, dy, cross_a, z_a, z_b, ux, uy):
     return t, z_a + s * (z_b - z_a)
 
 
-@step
-def mask_channels(mask, channels):
-    """(k_lo, k_hi): the channels from the lowest to the highest set in `mask` (`leaf_reach`'s), the
-    only ones a leaf's columns need testing in (a leaf is thin: one or two channels reach most)."""
-    k_lo, k_hi = 0, 0
-    for k in range(channels):
-        if (mask >> k) & 1:
-            if k_hi == 0:
-                k_lo = k
-            k_hi = k + 1
-    return k_lo, k_hi
-
-
 @njit
 def splat_leaf(depth, touched, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, sin_az, inv_dtheta):
     """Nearest hits of one leaf: the vertical quad over segment a-b whose lower edge runs from z_a
     to z_b and whose upper edge lies `width` above it (z relative to the sensor)."""
     columns = cos_az.shape[0]
     reach = leaf_reach(ax, ay, bx, by, z_a, z_b, width, tan_el)
-    mask = reach[0]
     m_lo, m_hi = leaf_span(ax, ay, bx, by, reach, 0.0, inv_dtheta, columns)
-    k_lo, k_hi = mask_channels(mask, tan_el.shape[0])
+    k_lo, k_hi = reach[0], reach[1]  # only the channels that can reach it are tested
     dx, dy = bx - ax, by - ay
     cross_a = ax * dy - ay * dx
     for m in range(m_lo, m_hi + 1):
@@ -299,7 +294,7 @@ def splat_leaf(depth, touched, ax, ay, bx, by, z_a, z_b, width, tan_el, cos_az, 
         for k in range(k_lo, k_hi):  # branch-free: these outcomes are unpredictable
             z = t * tan_el[k]
             current = depth[mm, k]
-            ok = (z >= z_low) & (z <= z_high) & (t < current) & (((mask >> k) & 1) == 1)
+            ok = (z >= z_low) & (z <= z_high) & (t < current)
             depth[mm, k] = t if ok else current
 
 
@@ -353,8 +348,9 @@ def tilt_rays(tilt, rays, box, max_range):
     """The rays of a sensor tilted by `tilt` (3, 3), each (columns, channels): (ux, uy, slope, h) as
     `tilted_ray` gives them and its hit limit (the exit of (ux, uy) from the box, or max range); and
     beams = (ux, uy, slope, shift, the lowest slope, the highest slope), shift the largest angle
-    between a ray's horizontal direction and its column's azimuth (rad, widened by ANGLE_MARGIN)."""
-    _, cos_el, sin_el, cos_az, sin_az = rays
+    between a ray's horizontal direction and its column's azimuth (rad, widened by ANGLE_MARGIN).
+    The columns the mount hides get a hit limit of 0, as `culling.hit_limits` gives a level sensor's."""
+    _, cos_el, sin_el, cos_az, sin_az, hidden = rays
     columns, channels = cos_az.shape[0], cos_el.shape[0]
     per_ray = np.empty((5, columns, channels))
     ux, uy, slope, horizontal, limit = per_ray[0], per_ray[1], per_ray[2], per_ray[3], per_ray[4]
@@ -366,6 +362,8 @@ def tilt_rays(tilt, rays, box, max_range):
             limit[m, k] = min(box_exit(x, y, box), max_range * h)
             nearest = min(nearest, x * cos_az[m] + y * sin_az[m])
             slope_lo, slope_hi = min(slope_lo, z), max(slope_hi, z)
+    for m in hidden:  # none for the full circle
+        limit[m, :] = 0.0
     # one acos, not an atan2 per ray (40 us a scan less): a cosine off by 1e-15 moves it < 1e-7 rad
     shift = math.acos(max(nearest, -1.0)) + ANGLE_MARGIN
     return (ux, uy, slope, shift, slope_lo, slope_hi), horizontal, limit
@@ -510,7 +508,7 @@ def write_returns(e, depth, touched, limit, horizontal, noise_key, rays, lidar_s
     The returns are gathered first and put into the voxel bits after, in a loop of their own: one
     loop per ray that also waited on the bits' read-modify-write made a row-map cast 10 % slower."""
     map_constants, map_levels, want_points, want_map, cells_x, cells_y = map_spec
-    _, cos_el, sin_el, cos_az, sin_az = rays  # once per scan, as in splat_plants
+    _, cos_el, sin_el, cos_az, sin_az, _ = rays  # once per scan, as in splat_plants
     min_range, noise_std, dropout = lidar_scalars[2], lidar_scalars[3], lidar_scalars[4]
     constants = map_constants[e]  # this scan's: a row map in units of the row spacing reads its field's
     channels = cos_el.shape[0]

@@ -1,9 +1,12 @@
-"""The ray pattern of a scan: which directions a VLP-16 fires in, and in what order it returns them.
+"""The ray pattern of a scan: which directions the LiDAR fires in, and in what order it returns them.
 
 Sensor frame: robot frame lifted to the mount; column 0 looks along +x, azimuth grows
-counter-clockwise; ring r is the channel at elevation elevations_deg[r] (the ROS driver's `ring`:
-ring 0 = -15 deg). Points are ordered column-major: point m * C + c is column m, c-th returned ring
-(ascending). Every caster and every consumer of raw scans takes its directions from here.
+counter-clockwise; channel c is the beam at elevation elevations_deg[c], the c-th lowest (a
+VLP-16's channel 0 is -15 deg). Points are ordered column-major: point m * C + c is column m, c-th
+returned channel of `cfg.rings` (ascending). Every caster and every consumer of raw scans takes its
+directions from here. A point's `ring`, as a robot's driver writes it, is the vendor's number for its
+channel (`ring_of_points`: a Velodyne's ring is its channel, an Ouster's or a Hesai's counts from the
+top beam); the simulator itself selects and casts by channel.
 
 A tilted sensor (a mount error, a robot on uneven ground) is a rotation `tilt` from the sensor frame
 to the level frame, the world frame turned by the sensor's yaw: a ray's level-frame direction is
@@ -17,7 +20,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from croprl.world.lidar import LidarConfig
+from croprl.world.lidar import LidarConfig, in_sector
+from croprl.world.sensors import ring_of_channel
 
 
 def elevations(cfg: LidarConfig) -> np.ndarray:
@@ -30,9 +34,27 @@ def azimuths(cfg: LidarConfig) -> np.ndarray:
     return np.arange(cfg.columns, dtype=np.float64) * (2.0 * math.pi / cfg.columns)
 
 
+def visible_columns(cfg: LidarConfig) -> np.ndarray:
+    """(columns,) bool: the columns whose azimuth lies in the mount's sector (`sector_deg`)."""
+    # m * 360 / columns, not m * (360 / columns): a column on a sector's edge (90 deg of 1800) is exact
+    return in_sector(np.arange(cfg.columns, dtype=np.float64) * 360.0 / cfg.columns, cfg.sector_deg)
+
+
+def visible_points(cfg: LidarConfig) -> np.ndarray:
+    """(num_points,) bool, in point order: the rays the mount leaves the sensor (the others return nothing)."""
+    return np.repeat(visible_columns(cfg), len(cfg.rings))
+
+
+def channel_of_points(cfg: LidarConfig) -> np.ndarray:
+    """The channel (0 = lowest beam) of each output point (int64, length num_points)."""
+    return np.tile(np.asarray(cfg.rings, dtype=np.int64), cfg.columns)
+
+
 def ring_of_points(cfg: LidarConfig) -> np.ndarray:
-    """The `ring` of each output point (uint16, length num_points)."""
-    return np.tile(np.asarray(cfg.rings, dtype=np.uint16), cfg.columns)
+    """The vendor's `ring` of each output point (uint16, length num_points), numbered as the
+    sensor's ROS driver numbers it (`cfg.ring_numbering`)."""
+    rings = ring_of_channel(np.asarray(cfg.rings), len(cfg.elevations_deg), cfg.ring_numbering)
+    return np.tile(rings.astype(np.uint16), cfg.columns)
 
 
 def ray_directions(cfg: LidarConfig, yaw: float = 0.0, tilt: np.ndarray | None = None) -> np.ndarray:
@@ -81,8 +103,10 @@ class RayPattern(NamedTuple):
     sin_el: np.ndarray  # (channels,) float64
     cos_az: np.ndarray  # (columns,) float64
     sin_az: np.ndarray  # (columns,) float64
+    hidden: np.ndarray  # (k,) int64, the columns the mount hides (`sector_deg`): none for the full circle
 
 
 def ray_pattern(cfg: LidarConfig) -> RayPattern:
     el, az = elevations(cfg), azimuths(cfg)
-    return RayPattern(np.tan(el), np.cos(el), np.sin(el), np.cos(az), np.sin(az))
+    hidden = np.flatnonzero(~visible_columns(cfg)).astype(np.int64)
+    return RayPattern(np.tan(el), np.cos(el), np.sin(el), np.cos(az), np.sin(az), hidden)

@@ -1,4 +1,5 @@
-"""The sensor: a batched VLP-16 that scans every environment's field from its robot's pose.
+"""The sensor: a batched spinning LiDAR (a VLP-16 unless its config names another) that scans every
+environment's field from its robot's pose.
 
 A scan is taken at one instant, from a sensor mount_height above the ground plane z = 0, level or
 tilted (rolled and pitched: `tilt`, per environment); its points are in the sensor frame, as a tilted
@@ -40,8 +41,9 @@ def sensor_poses(robot_poses: torch.Tensor, cfg: LidarConfig) -> torch.Tensor:
 
 
 class Lidar:
-    """A batched VLP-16. `update` scans every environment's field from the given robot poses;
-    `ring` (P,) int64 is each point's ring."""
+    """A batched LiDAR of `cfg` (any built-in of croprl.world.sensors, or a table of one's own; the
+    columns its mount hides return nothing). `update` scans every environment's field from the given
+    robot poses; `ring` (P,) int64 is each point's ring."""
 
     def __init__(self, cfg: LidarConfig | None = None, device: str | torch.device = "cpu"):
         cfg = cfg if cfg is not None else LidarConfig()

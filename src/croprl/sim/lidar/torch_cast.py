@@ -70,7 +70,7 @@ def scan(
 def _cast_chunk(cfg: LidarConfig, rays: RayPattern, params, seeds, poses, noise_keys, box, sensors, tilts):
     dev = params.device
     mount_z = sensors[:, MOUNT_HEIGHT]
-    tan_el, cos_el, sin_el, cos_az, sin_az = (torch.as_tensor(a, device=dev) for a in rays)
+    tan_el, cos_el, sin_el, cos_az, sin_az, hidden = (torch.as_tensor(a, device=dev) for a in rays)
     beams = _beams(tan_el, cos_el, sin_el, cos_az, sin_az, tilts)
     sx, sy, yaw = poses[:, 0:1], poses[:, 1:2], poses[:, 2:3]
     sensor = (sx, sy, torch.cos(yaw), torch.sin(yaw))
@@ -83,6 +83,8 @@ def _cast_chunk(cfg: LidarConfig, rays: RayPattern, params, seeds, poses, noise_
     slope = beams[2]
     ground = torch.where(slope < 0, mount_z.view(-1, 1, 1) / -slope, torch.inf)  # the plane z = 0
     depth = torch.minimum(depth, ground)
+    if hidden.numel():  # the columns the mount hides return nothing (none for the full circle)
+        depth[:, hidden] = torch.inf
     return _returns(cfg, depth, noise_keys, box, beams, cos_el, sin_el, cos_az, sin_az, sensors)
 
 

@@ -11,6 +11,7 @@ import math
 import numpy as np
 
 from croprl.sim.lidar import ray_directions
+from croprl.sim.lidar.pattern import visible_points
 from croprl.sim.physics.mujoco.require import require_mujoco
 from croprl.world.field import FieldConfig
 from croprl.world.lidar import LidarConfig
@@ -31,7 +32,7 @@ def mujoco_scan(model, data, robot_pose, cfg: LidarConfig, body_exclude: int = -
     mujoco.mj_multiRay(
         model, data, origin, world.reshape(-1), None, 1, body_exclude, geom, dist, None, n, cfg.max_range
     )
-    hit = (geom >= 0) & (dist >= cfg.min_range) & (dist <= cfg.max_range)
+    hit = (geom >= 0) & (dist >= cfg.min_range) & (dist <= cfg.max_range) & visible_points(cfg)  # mount's sector
     points = (local * dist[:, None]).astype(np.float32)
     points[~hit] = np.nan
     return points
