@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 146.44909572601318
+  deterministic: 101.86167216300964

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 173.24651789665222
+  deterministic: 141.3254895210266

@@ -1,8 +1,8 @@
 controller: geometric
 world: default
-engine: mujoco
+physics: mujoco
 trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 292.41763138771057
+  deterministic: 516.9183475971222

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 153.43327474594116
+  deterministic: 234.65472722053528

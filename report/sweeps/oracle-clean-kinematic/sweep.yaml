@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 328.12822103500366
+  deterministic: 289.25338983535767

@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 376.3285834789276
+  deterministic: 325.42211651802063

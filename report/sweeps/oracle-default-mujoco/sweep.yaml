@@ -1,8 +1,8 @@
 controller: oracle
 world: default
-engine: mujoco
+physics: mujoco
 trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 505.09236454963684
+  deterministic: 700.9071259498596

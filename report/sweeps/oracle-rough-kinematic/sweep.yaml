@@ -5,4 +5,4 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 333.9736557006836
+  deterministic: 349.6064381599426

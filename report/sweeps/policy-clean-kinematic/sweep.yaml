@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 23.990509271621704
-  deterministic: 29.70331072807312
+  sampled: 19.611005067825317
+  deterministic: 21.509708881378174

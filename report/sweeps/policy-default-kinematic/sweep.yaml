@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 69.91918158531189
-  deterministic: 74.50699043273926
+  sampled: 57.51549935340881
+  deterministic: 37.29547429084778

@@ -1,8 +1,8 @@
 controller: policy
 world: default
-engine: mujoco
+physics: mujoco
 trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 223.422917842865
+  deterministic: 793.2081418037415

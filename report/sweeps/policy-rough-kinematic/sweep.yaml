@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 62.575541257858276
-  deterministic: 69.44173455238342
+  sampled: 74.64846158027649
+  deterministic: 158.74149918556213

@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 23.830183506011963
-  deterministic: 23.75699734687805
+  sampled: 22.217811346054077
+  deterministic: 22.19298028945923

@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 36.77136588096619
-  deterministic: 36.95321846008301
+  sampled: 59.04623556137085
+  deterministic: 50.02380704879761

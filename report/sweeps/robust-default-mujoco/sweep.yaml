@@ -1,8 +1,8 @@
 controller: robust
 world: default
-engine: mujoco
+physics: mujoco
 trials: 15
 length: 100.0
 seed: 0
 seconds:
-  deterministic: 217.94624733924866
+  deterministic: 358.1556372642517

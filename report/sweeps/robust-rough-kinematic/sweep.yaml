@@ -5,5 +5,5 @@ trials: 15
 length: 100.0
 seed: 0
 seconds:
-  sampled: 93.01115345954895
-  deterministic: 90.94258832931519
+  sampled: 88.37636995315552
+  deterministic: 68.088707447052
