@@ -63,7 +63,8 @@ def test_the_cpu_check_runs_every_step_and_writes_one_json(tmp_path):
     assert report["device"]["torch"].startswith("2.13.0")
     steps = report["steps"]
     if not torch.cuda.is_available():  # the CUDA tests are found, and skipped here
-        assert len(steps["tests"]["skipped"]) == 2 and all("cuda" in test for test in steps["tests"]["skipped"])
+        skipped = steps["tests"]["skipped"]  # one CUDA caster test per sensor and tilt, and the rest
+        assert len(skipped) >= 2 and all("cuda" in test for test in skipped)
     bench = steps["bench"]["result"]
     assert bench["device"] == "cpu" and bench["env_steps_per_s"]["64"] > 0 and bench["embree_scans_per_s"] > 0
     assert steps["collective"]["result"]["backend"] == "gloo" and steps["collective"]["result"]["correct"]

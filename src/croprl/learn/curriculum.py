@@ -23,6 +23,7 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import replace
 
+from croprl.config_spec import SPEC_KEY
 from croprl.ranges import as_pair
 from croprl.world import WorldConfig
 
@@ -48,7 +49,7 @@ def blend(start: WorldConfig, full: WorldConfig, level: float, hold: tuple[str, 
         changes = {}
         for f in dataclasses.fields(target):
             value = getattr(target, f.name)
-            if not isinstance(value, tuple | list) or len(value) != 2 or as_pair(value) is None:
+            if not _is_range(f) or not isinstance(value, tuple | list) or len(value) != 2 or as_pair(value) is None:
                 continue
             if f"{part}.{f.name}" in hold:
                 continue
@@ -61,6 +62,13 @@ def blend(start: WorldConfig, full: WorldConfig, level: float, hold: tuple[str, 
             changes[f.name] = (new_lo, new_hi)
         parts[part] = replace(target, **changes)
     return replace(full, **parts)
+
+
+def _is_range(f: dataclasses.Field) -> bool:
+    """Whether the field may be a (min, max) range (its spec says so): a pair that is one value, a
+    sensor's band or sector, is no range to widen."""
+    spec = f.metadata.get(SPEC_KEY)
+    return spec is None or getattr(spec, "pair", False)
 
 
 def check_hold(hold, world: WorldConfig) -> None:
