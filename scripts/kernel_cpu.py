@@ -28,8 +28,8 @@ from croprl.sim.lidar.pattern import tilt_matrices
 
 
 def load_lidar(checkout: Path):
-    """DIR's croprl.sim.lidar (a module or a package) on DIR's own croprl: its kernels compile against
-    its own field, hashing and rowmap, whatever this tree has changed in them."""
+    """DIR's croprl.sim.lidar (a module or a package) and its LidarConfig, on DIR's own croprl: its
+    kernels compile against its own field, hashing and rowmap, whatever this tree has changed in them."""
 
     def ours(name: str) -> bool:
         return name == "croprl" or name.startswith("croprl.")
@@ -39,7 +39,12 @@ def load_lidar(checkout: Path):
         del sys.modules[name]
     sys.path.insert(0, str(checkout / "src"))
     try:
-        return importlib.import_module("croprl.sim.lidar")
+        module = importlib.import_module("croprl.sim.lidar")
+        try:  # the world tree's configs left the simulator at 27a91ef
+            config = importlib.import_module("croprl.world.lidar").LidarConfig
+        except ModuleNotFoundError:
+            config = module.LidarConfig
+        return module, config
     finally:
         sys.path.remove(str(checkout / "src"))
         for name in [name for name in sys.modules if ours(name)]:
@@ -60,10 +65,10 @@ def main() -> None:
     casters = {"this tree": lidar.Lidar(env.lidar.cfg)}
     tilts = {"this tree": None}
     if args.against:
-        other = load_lidar(args.against)
-        known = {f.name for f in fields(other.LidarConfig)}  # an older tree has fewer sensor numbers
+        other, other_config = load_lidar(args.against)
+        known = {f.name for f in fields(other_config)}  # an older tree has fewer sensor numbers
         cfg = {name: value for name, value in asdict(env.lidar.cfg).items() if name in known}
-        casters[str(args.against)] = other.Lidar(other.LidarConfig(**cfg))
+        casters[str(args.against)] = other.Lidar(other_config(**cfg))
         tilts[str(args.against)] = None
     if args.tilt_deg:
         roll, pitch = (math.radians(a) for a in args.tilt_deg)
